@@ -1,0 +1,104 @@
+cmake_minimum_required(VERSION 3.22)
+project(rdvo VERSION 0.1.0 LANGUAGES CXX C)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+
+option(RDVO_USE_CCACHE "Compile through ccache when available" ON)
+option(RDVO_USE_PCH "Precompile the LibTorch header" ON)
+option(RDVO_SANITIZE "Build with ASan+UBSan" OFF)
+
+if(RDVO_USE_CCACHE)
+  find_program(CCACHE_PROGRAM ccache)
+  if(CCACHE_PROGRAM)
+    set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+    # ccache must see PCH-friendly settings or it refuses to cache PCH users.
+    set(ENV{CCACHE_SLOPPINESS} "pch_defines,time_macros,include_file_mtime,include_file_ctime")
+  endif()
+endif()
+
+if(RDVO_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# -O2 keeps compile times shorter than -O3 with no measurable runtime loss here: the hot paths
+# are inside LibTorch / OpenBLAS.
+set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
+add_compile_options(-Wall -Wextra -Wno-unused-parameter -Winvalid-pch)
+
+find_package(Torch REQUIRED)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(MPI REQUIRED COMPONENTS C)
+find_package(nlohmann_json REQUIRED)
+find_package(GTest REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(GFLAGS REQUIRED IMPORTED_TARGET gflags)
+pkg_check_modules(GLOG REQUIRED IMPORTED_TARGET libglog)
+pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
+find_package(benchmark QUIET)
+
+# Torch's CMake config adds flags through TORCH_CXX_FLAGS; keep them on every target so that one
+# precompiled header can be reused everywhere (-Winvalid-pch rejects mismatched definitions).
+set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
+
+# One interface target carrying the common deps for all rdvo libraries.
+add_library(rdvo_common INTERFACE)
+target_include_directories(rdvo_common INTERFACE ${CMAKE_SOURCE_DIR})
+target_link_libraries(rdvo_common INTERFACE PkgConfig::GLOG PkgConfig::GFLAGS Eigen3::Eigen)
+target_compile_definitions(rdvo_common INTERFACE RDVO_VERSION="${PROJECT_VERSION}"
+  RDVO_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
+# The torch PCH: built once (rdvo_pch), reused by every target that includes torch.
+add_library(rdvo_pch STATIC cmake/pch_dummy.cc)
+target_link_libraries(rdvo_pch PUBLIC rdvo_common ${TORCH_LIBRARIES})
+if(RDVO_USE_PCH)
+  target_precompile_headers(rdvo_pch PRIVATE cmake/rdvo_pch.h)
+endif()
+
+# rdvo_torch_target(<target>): link torch and reuse the shared PCH.
+function(rdvo_torch_target tgt)
+  target_link_libraries(${tgt} PUBLIC rdvo_common ${TORCH_LIBRARIES})
+  if(RDVO_USE_PCH)
+    target_precompile_headers(${tgt} REUSE_FROM rdvo_pch)
+  endif()
+endfunction()
+
+# rdvo_add_test(<name> SOURCES ... LIBS ... [LABELS ...] [TIMEOUT s])
+include(CTest)
+function(rdvo_add_test name)
+  cmake_parse_arguments(A "TORCH" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
+  add_executable(${name} ${A_SOURCES})
+  target_link_libraries(${name} PRIVATE ${A_LIBS} GTest::gtest GTest::gtest_main)
+  if(A_TORCH)
+    rdvo_torch_target(${name})
+  else()
+    target_link_libraries(${name} PRIVATE rdvo_common)
+  endif()
+  if(NOT A_TIMEOUT)
+    set(A_TIMEOUT 600)
+  endif()
+  add_test(NAME ${name} COMMAND ${name})
+  set_tests_properties(${name} PROPERTIES TIMEOUT ${A_TIMEOUT}
+    ENVIRONMENT "RDVO_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1")
+  if(A_LABELS)
+    set_tests_properties(${name} PROPERTIES LABELS "${A_LABELS}")
+  endif()
+endfunction()
+
+add_subdirectory(geometry)
+add_subdirectory(model)
+add_subdirectory(preprocess)
+add_subdirectory(pipeline)
+add_subdirectory(eval)
+add_subdirectory(train)
+add_subdirectory(apps)
+add_subdirectory(tests)
+add_subdirectory(bench)

@@ -1,0 +1,12 @@
+# The single `rdvo` binary. Subcommands are the cmd_*.cc files (each registers itself).
+file(GLOB RDVO_CMD_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.cc)
+add_executable(rdvo main.cc common_flags.cc ${RDVO_CMD_SOURCES})
+rdvo_torch_target(rdvo)
+# Every library folder exports its target; link whichever exist.
+foreach(lib rdvo_geometry rdvo_model rdvo_preprocess rdvo_pipeline rdvo_eval rdvo_train)
+  if(TARGET ${lib})
+    target_link_libraries(rdvo PRIVATE ${lib})
+  endif()
+endforeach()
+target_link_libraries(rdvo PRIVATE MPI::MPI_C)
+set_target_properties(rdvo PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/apps)

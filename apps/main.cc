@@ -1,0 +1,114 @@
+// The `rdvo` binary: `rdvo CMD [flags]`. See apps/command.h for how subcommands register.
+#include <gflags/gflags.h>
+#include <glog/logging.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <cstring>
+#include <iostream>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "apps/command.h"
+
+namespace rdvo::cli {
+namespace {
+
+std::vector<Command>& Registry() {
+  static std::vector<Command> commands;
+  return commands;
+}
+
+void PrintTopLevelHelp() {
+  std::printf("rdvo %s: recurrent monocular depth + visual odometry (Wang, Pizer & Frahm, CVPR 2019)\n\n",
+              RDVO_VERSION);
+  std::printf("usage: rdvo CMD [--flags]    (rdvo CMD --help lists the flags of CMD)\n\ncommands:\n");
+  std::vector<Command> sorted = Registry();
+  std::sort(sorted.begin(), sorted.end(),
+            [](const Command& a, const Command& b) { return a.name < b.name; });
+  for (const Command& c : sorted) std::printf("  %-12s %s\n", c.name.c_str(), c.summary.c_str());
+  std::printf("\ncommon flags: --v=N (glog verbosity), --threads=N, --logtostderr\n");
+}
+
+bool EndsWith(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+std::string Basename(const std::string& path) {
+  const auto pos = path.find_last_of('/');
+  return pos == std::string::npos ? path : path.substr(pos + 1);
+}
+
+void PrintCommandHelp(const Command& c) {
+  std::printf("rdvo %s: %s\n\nusage: %s\n\nflags:\n", c.name.c_str(), c.summary.c_str(), c.usage.c_str());
+  std::vector<gflags::CommandLineFlagInfo> flags;
+  gflags::GetAllFlags(&flags);
+  const std::string own = Basename(c.source_file);
+  for (const auto& f : flags) {
+    const std::string file = Basename(f.filename);
+    const bool common = file == "common_flags.cc" || (file == "logging.cc" && f.name == "v");
+    if (file != own && !common) continue;
+    std::printf("  --%s (%s)\n      %s\n      default: %s\n", f.name.c_str(), f.type.c_str(),
+                f.description.c_str(), f.default_value.empty() ? "\"\"" : f.default_value.c_str());
+  }
+}
+
+}  // namespace
+
+bool RegisterCommand(Command command) {
+  Registry().push_back(std::move(command));
+  return true;
+}
+
+const std::vector<Command>& Commands() { return Registry(); }
+
+int NotImplemented(const std::string& name) {
+  std::fprintf(stderr, "rdvo %s: not implemented yet\n", name.c_str());
+  return 2;
+}
+
+}  // namespace rdvo::cli
+
+int main(int argc, char** argv) {
+  using rdvo::cli::Command;
+  if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h") ||
+      !std::strcmp(argv[1], "help")) {
+    rdvo::cli::PrintTopLevelHelp();
+    return argc < 2 ? 1 : 0;
+  }
+  if (!std::strcmp(argv[1], "--version")) {
+    std::printf("rdvo %s\n", RDVO_VERSION);
+    return 0;
+  }
+  const std::string name = argv[1];
+  const Command* command = nullptr;
+  for (const Command& c : rdvo::cli::Commands())
+    if (c.name == name) command = &c;
+  if (!command) {
+    std::fprintf(stderr, "rdvo: unknown command '%s' (rdvo --help lists the commands)\n", name.c_str());
+    return 1;
+  }
+  for (int i = 2; i < argc; ++i) {
+    if (!std::strcmp(argv[i], "--help") || !std::strcmp(argv[i], "-help") || !std::strcmp(argv[i], "-h")) {
+      rdvo::cli::PrintCommandHelp(*command);
+      return 0;
+    }
+  }
+  // argv for the subcommand: "rdvo CMD" followed by the remaining arguments.
+  std::string program = "rdvo " + name;
+  std::vector<char*> args;
+  args.push_back(program.data());
+  for (int i = 2; i < argc; ++i) args.push_back(argv[i]);
+  int sub_argc = static_cast<int>(args.size());
+  char** sub_argv = args.data();
+  gflags::SetUsageMessage(command->usage);
+  gflags::SetVersionString(RDVO_VERSION);
+  if (!getenv("GLOG_logtostderr") && !getenv("GLOG_log_dir")) FLAGS_logtostderr = true;
+  gflags::ParseCommandLineFlags(&sub_argc, &sub_argv, /*remove_flags=*/true);
+  google::InitGoogleLogging(program.c_str());
+  google::InstallFailureSignalHandler();
+  const int rc = command->run(sub_argc, sub_argv);
+  gflags::ShutDownCommandLineFlags();
+  return rc;
+}

@@ -1,0 +1,1 @@
+# bench: targets are added by the issue that builds this folder.

@@ -1,0 +1,1 @@
+# eval: targets are added by the issue that builds this folder.

@@ -1,0 +1,1 @@
+# geometry: targets added by the geometry work.

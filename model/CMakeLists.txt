@@ -1,0 +1,1 @@
+# model: targets are added by the issue that builds this folder.

@@ -1,0 +1,1 @@
+# pipeline: targets are added by the issue that builds this folder.

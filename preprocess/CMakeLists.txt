@@ -1,0 +1,1 @@
+# preprocess: targets are added by the issue that builds this folder.

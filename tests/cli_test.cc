@@ -1,0 +1,39 @@
+// The rdvo binary's command-line surface: help lists every subcommand, per-command help shows that
+// command's flags, unknown commands and flags fail with a clear message.
+#include <gtest/gtest.h>
+
+#include "tests/test_util.h"
+
+namespace rdvo::testing {
+namespace {
+
+TEST(Cli, TopLevelHelpListsAllSubcommands) {
+  const CommandResult r = Run(RdvoBin() + " --help");
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  for (const char* cmd : {"preprocess", "inspect", "train", "infer", "eval-depth", "eval-odom", "synth",
+                          "demo", "bench", "export"})
+    EXPECT_NE(r.output.find(std::string("  ") + cmd + " "), std::string::npos) << cmd << "\n" << r.output;
+}
+
+TEST(Cli, UnknownCommandFails) {
+  const CommandResult r = Run(RdvoBin() + " frobnicate");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("unknown command 'frobnicate'"), std::string::npos) << r.output;
+}
+
+TEST(Cli, CommandHelpShowsItsOwnFlagsOnly) {
+  const CommandResult r = Run(RdvoBin() + " eval-odom --help");
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("usage: rdvo eval-odom"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("--threads"), std::string::npos) << r.output;
+  EXPECT_EQ(r.output.find("--kitti-raw "), std::string::npos) << "preprocess flags leaked:\n" << r.output;
+}
+
+TEST(Cli, UnknownFlagFails) {
+  const CommandResult r = Run(RdvoBin() + " eval-depth --no-such-flag=1");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("no-such-flag"), std::string::npos) << r.output;
+}
+
+}  // namespace
+}  // namespace rdvo::testing

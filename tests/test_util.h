@@ -1,0 +1,74 @@
+// Helpers shared by rdvo's tests: locating ../shared/data and the rdvo binary, temp dirs, running commands.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+
+namespace rdvo::testing {
+
+// ../shared/data (or $RDVO_SHARED_DATA); empty when absent.
+inline std::filesystem::path SharedData() {
+  namespace fs = std::filesystem;
+  if (const char* env = std::getenv("RDVO_SHARED_DATA")) {
+    if (fs::is_directory(env)) return fs::path(env);
+  }
+  for (const fs::path p : {fs::path(RDVO_SOURCE_DIR) / ".." / "shared" / "data", fs::path("../shared/data")})
+    if (fs::is_directory(p)) return fs::canonical(p);
+  return {};
+}
+
+#define RDVO_REQUIRE_SHARED_DATA(var)                                                         \
+  const std::filesystem::path var = ::rdvo::testing::SharedData();                            \
+  if (var.empty()) GTEST_SKIP() << "../shared/data is absent: skipping the test on real KITTI data"
+
+// Path of the built `rdvo` binary ($RDVO_BIN set by CTest).
+inline std::string RdvoBin() {
+  const char* env = std::getenv("RDVO_BIN");
+  return env ? env : "rdvo";
+}
+
+// A fresh directory under the system temp dir, removed when the object dies.
+class TempDir {
+ public:
+  explicit TempDir(const std::string& tag = "rdvo") {
+    std::string tmpl = (std::filesystem::temp_directory_path() / (tag + "-XXXXXX")).string();
+    char* made = mkdtemp(tmpl.data());
+    if (!made) throw std::runtime_error("mkdtemp failed for " + tmpl);
+    path_ = made;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    if (!std::getenv("RDVO_KEEP_TMP")) std::filesystem::remove_all(path_, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  const std::filesystem::path& path() const { return path_; }
+  std::filesystem::path operator/(const std::string& s) const { return path_ / s; }
+
+ private:
+  std::filesystem::path path_;
+};
+
+struct CommandResult {
+  int exit_code = -1;
+  std::string output;  // stdout + stderr
+};
+
+// Runs a shell command, capturing stdout+stderr.
+inline CommandResult Run(const std::string& cmd) {
+  CommandResult r;
+  FILE* pipe = popen((cmd + " 2>&1").c_str(), "r");
+  if (!pipe) return r;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof(buf), pipe)) > 0) r.output.append(buf, n);
+  const int status = pclose(pipe);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  return r;
+}
+
+}  // namespace rdvo::testing

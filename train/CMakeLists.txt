@@ -1,0 +1,1 @@
+# train: targets are added by the issue that builds this folder.
