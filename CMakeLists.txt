@@ -44,6 +44,7 @@ pkg_check_modules(GFLAGS REQUIRED IMPORTED_TARGET gflags)
 pkg_check_modules(GLOG REQUIRED IMPORTED_TARGET libglog)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 find_package(benchmark QUIET)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
 
 # Torch's CMake config adds flags through TORCH_CXX_FLAGS; keep them on every target so that one
 # precompiled header can be reused everywhere (-Winvalid-pch rejects mismatched definitions).
@@ -52,7 +53,7 @@ set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
 # One interface target carrying the common deps for all rdvo libraries.
 add_library(rdvo_common INTERFACE)
 target_include_directories(rdvo_common INTERFACE ${CMAKE_SOURCE_DIR})
-target_link_libraries(rdvo_common INTERFACE PkgConfig::GLOG PkgConfig::GFLAGS Eigen3::Eigen)
+target_link_libraries(rdvo_common INTERFACE PkgConfig::GLOG PkgConfig::GFLAGS Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_compile_definitions(rdvo_common INTERFACE RDVO_VERSION="${PROJECT_VERSION}"
   RDVO_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 

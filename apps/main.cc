@@ -47,7 +47,7 @@ void PrintCommandHelp(const Command& c) {
   const std::string own = Basename(c.source_file);
   for (const auto& f : flags) {
     const std::string file = Basename(f.filename);
-    const bool common = file == "common_flags.cc" || (file == "logging.cc" && f.name == "v");
+    const bool common = file == "common_flags.cc" || f.name == "v";
     if (file != own && !common) continue;
     std::printf("  --%s (%s)\n      %s\n      default: %s\n", f.name.c_str(), f.type.c_str(),
                 f.description.c_str(), f.default_value.empty() ? "\"\"" : f.default_value.c_str());

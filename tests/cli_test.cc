@@ -8,7 +8,7 @@ namespace rdvo::testing {
 namespace {
 
 TEST(Cli, TopLevelHelpListsAllSubcommands) {
-  const CommandResult r = Run(RdvoBin() + " --help");
+  const CommandResult r = RunCommand(RdvoBin() + " --help");
   EXPECT_EQ(r.exit_code, 0) << r.output;
   for (const char* cmd : {"preprocess", "inspect", "train", "infer", "eval-depth", "eval-odom", "synth",
                           "demo", "bench", "export"})
@@ -16,13 +16,13 @@ TEST(Cli, TopLevelHelpListsAllSubcommands) {
 }
 
 TEST(Cli, UnknownCommandFails) {
-  const CommandResult r = Run(RdvoBin() + " frobnicate");
+  const CommandResult r = RunCommand(RdvoBin() + " frobnicate");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.output.find("unknown command 'frobnicate'"), std::string::npos) << r.output;
 }
 
 TEST(Cli, CommandHelpShowsItsOwnFlagsOnly) {
-  const CommandResult r = Run(RdvoBin() + " eval-odom --help");
+  const CommandResult r = RunCommand(RdvoBin() + " eval-odom --help");
   EXPECT_EQ(r.exit_code, 0) << r.output;
   EXPECT_NE(r.output.find("usage: rdvo eval-odom"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("--threads"), std::string::npos) << r.output;
@@ -30,7 +30,7 @@ TEST(Cli, CommandHelpShowsItsOwnFlagsOnly) {
 }
 
 TEST(Cli, UnknownFlagFails) {
-  const CommandResult r = Run(RdvoBin() + " eval-depth --no-such-flag=1");
+  const CommandResult r = RunCommand(RdvoBin() + " eval-depth --no-such-flag=1");
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("no-such-flag"), std::string::npos) << r.output;
 }

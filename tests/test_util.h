@@ -59,7 +59,7 @@ struct CommandResult {
 };
 
 // Runs a shell command, capturing stdout+stderr.
-inline CommandResult Run(const std::string& cmd) {
+inline CommandResult RunCommand(const std::string& cmd) {
   CommandResult r;
   FILE* pipe = popen((cmd + " 2>&1").c_str(), "r");
   if (!pipe) return r;
