@@ -1,0 +1,112 @@
+// HDF5 shards: keyframes of whole drives stored once, plus a window index table.
+// Layout and format version: docs/shard_format.md. Writing and reading are serialised through
+// Hdf5Mutex() (Debian's HDF5 is built without thread safety).
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+namespace rdvo::preprocess {
+
+// Bumped whenever the on-disk layout changes; ShardReader refuses other versions.
+constexpr int kShardFormatVersion = 1;
+// Depth is stored as uint16 metres * kDepthScale (0 = no value), as rdvo's depth PNGs.
+constexpr double kDepthScale = 256.0;
+
+// The one mutex every HDF5 call in rdvo goes through.
+std::mutex& Hdf5Mutex();
+
+struct DriveMeta {
+  std::string name;
+  int height = 0, width = 0;
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();  // at stored resolution
+  std::vector<Eigen::Matrix4d> T_world_cam;          // one per stored frame (NaN if !has_poses)
+  std::vector<int64_t> source_index;                 // frame index in the source sequence
+  std::vector<std::string> source_files;             // source image path, relative to the input root
+  std::vector<double> timestamps;                    // seconds (NaN when the source has none)
+  bool has_depth = false;
+  bool has_poses = true;
+  int seq_len = 0;
+  std::vector<std::vector<int32_t>> windows;  // [W][seq_len] frame indices into this drive's keyframes
+
+  int64_t num_frames() const { return static_cast<int64_t>(source_index.size()); }
+  void Check() const;  // sizes consistent, windows in range and increasing
+};
+
+struct ShardWriterOptions {
+  int compression_level = 4;  // deflate level 0..9 (0 = no compression filter)
+  bool shuffle = true;        // HDF5 shuffle filter (only with compression)
+  nlohmann::json config;      // preprocessing config, stored as the "config" attribute
+  void Check() const;
+};
+
+// Content summary of one written shard (for the manifest).
+struct ShardSummary {
+  std::string path;
+  std::vector<std::string> drives;
+  std::vector<int64_t> drive_frames, drive_windows;
+  int64_t frames = 0, windows = 0;
+  std::string checksum;  // "crc32:xxxxxxxx" over the per-dataset checksums, in order
+  int64_t bytes = 0;
+};
+
+// Writes `path` through a temporary name in the same folder; Finish() renames it into place.
+// A writer destroyed without Finish() removes its temporary file.
+class ShardWriter {
+ public:
+  ShardWriter(const std::string& path, ShardWriterOptions options);
+  ~ShardWriter();
+  ShardWriter(const ShardWriter&) = delete;
+  ShardWriter& operator=(const ShardWriter&) = delete;
+
+  // images: CV_8UC3 RGB, meta.height x meta.width; depths: CV_32F metres (empty unless has_depth).
+  void AddDrive(const DriveMeta& meta, const std::vector<cv::Mat>& images,
+                const std::vector<cv::Mat>& depths);
+  ShardSummary Finish();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+class ShardReader {
+ public:
+  // Throws naming the file (and dataset) when the file is not a valid shard or a checksum fails.
+  // With verify_checksums, small datasets are checked on open and each frame/depth on read.
+  explicit ShardReader(const std::string& path, bool verify_checksums = true);
+  ~ShardReader();
+  ShardReader(ShardReader&&) noexcept;
+  ShardReader& operator=(ShardReader&&) noexcept;
+
+  const std::string& path() const;
+  const std::vector<DriveMeta>& drives() const;
+  const nlohmann::json& config() const;        // preprocessing config attribute
+  const std::string& rdvo_version() const;
+  int format_version() const;
+  int compression_level() const;                // of the frames dataset (0 = none)
+
+  cv::Mat ReadImage(size_t drive, int64_t frame) const;  // CV_8UC3, RGB channel order
+  cv::Mat ReadDepth(size_t drive, int64_t frame) const;  // CV_32F metres, 0 = missing; empty if !has_depth
+
+  // Reads every dataset and checks all checksums; throws naming file and dataset on the first error.
+  void VerifyAll() const;
+  // Same content checksum as ShardSummary::checksum (from the stored per-dataset checksums).
+  std::string ContentChecksum() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// CRC-32 (IEEE, as zlib) of a byte range, chainable through `crc`.
+uint32_t Crc32(const void* data, size_t size, uint32_t crc = 0);
+
+}  // namespace rdvo::preprocess
