@@ -1,0 +1,3 @@
+#include "geometry/camera.h"
+
+namespace rdvo::geometry {}  // namespace rdvo::geometry

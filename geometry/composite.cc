@@ -1,0 +1,3 @@
+#include "geometry/composite.h"
+
+namespace rdvo::geometry {}  // namespace rdvo::geometry

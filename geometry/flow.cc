@@ -1,0 +1,3 @@
+#include "geometry/flow.h"
+
+namespace rdvo::geometry {}  // namespace rdvo::geometry

@@ -1,0 +1,3 @@
+#include "geometry/photometric.h"
+
+namespace rdvo::geometry {}  // namespace rdvo::geometry

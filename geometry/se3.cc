@@ -1,0 +1,3 @@
+#include "geometry/se3.h"
+
+namespace rdvo::geometry {}  // namespace rdvo::geometry

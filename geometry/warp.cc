@@ -1,0 +1,3 @@
+#include "geometry/warp.h"
+
+namespace rdvo::geometry {}  // namespace rdvo::geometry
