@@ -49,7 +49,9 @@ void PrintCommandHelp(const Command& c) {
     const std::string file = Basename(f.filename);
     const bool common = file == "common_flags.cc" || f.name == "v";
     if (file != own && !common) continue;
-    std::printf("  --%s (%s)\n      %s\n      default: %s\n", f.name.c_str(), f.type.c_str(),
+    std::string dashed = f.name;
+    std::replace(dashed.begin(), dashed.end(), '_', '-');
+    std::printf("  --%s (%s)\n      %s\n      default: %s\n", dashed.c_str(), f.type.c_str(),
                 f.description.c_str(), f.default_value.empty() ? "\"\"" : f.default_value.c_str());
   }
 }
@@ -99,7 +101,20 @@ int main(int argc, char** argv) {
   std::string program = "rdvo " + name;
   std::vector<char*> args;
   args.push_back(program.data());
-  for (int i = 2; i < argc; ++i) args.push_back(argv[i]);
+  // gflags names use underscores; rdvo's documented spelling uses dashes (--min-baseline). Normalise the
+  // name part of every "--flag[=value]" argument.
+  std::vector<std::string> normalised;
+  normalised.reserve(argc);
+  for (int i = 2; i < argc; ++i) {
+    std::string a = argv[i];
+    if (a.size() > 2 && a[0] == '-' && a[1] == '-') {
+      const size_t end = std::min(a.find('='), a.size());
+      for (size_t k = 2; k < end; ++k)
+        if (a[k] == '-') a[k] = '_';
+    }
+    normalised.push_back(std::move(a));
+  }
+  for (std::string& a : normalised) args.push_back(a.data());
   int sub_argc = static_cast<int>(args.size());
   char** sub_argv = args.data();
   gflags::SetUsageMessage(command->usage);

@@ -37,3 +37,18 @@ TEST(Cli, UnknownFlagFails) {
 
 }  // namespace
 }  // namespace rdvo::testing
+
+namespace rdvo::testing {
+namespace {
+
+TEST(Cli, DashedFlagNamesAreAccepted) {
+  // --train-steps is defined as train_steps; the dashed spelling must reach the same flag.
+  const CommandResult r = RunCommand(RdvoBin() + " demo --train-steps=0");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("--train-steps must be >= 1"), std::string::npos) << r.output;
+  const CommandResult help = RunCommand(RdvoBin() + " demo --help");
+  EXPECT_NE(help.output.find("--kitti-raw "), std::string::npos) << help.output;
+}
+
+}  // namespace
+}  // namespace rdvo::testing
