@@ -1,1 +1,27 @@
-# eval: targets are added by the issue that builds this folder.
+# rdvo_eval: depth metrics (Eigen protocol), KITTI odometry metrics, alignment, plots, .npy IO.
+# Eigen + OpenCV only; it links rdvo_geometry for pose_io (Eigen-only code inside that library).
+file(GLOB RDVO_EVAL_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
+list(FILTER RDVO_EVAL_SOURCES EXCLUDE REGEX ".*_(test|fuzz)\\.cc$")
+list(FILTER RDVO_EVAL_SOURCES EXCLUDE REGEX ".*/infer\\.cc$")
+add_library(rdvo_eval STATIC ${RDVO_EVAL_SOURCES})
+target_link_libraries(rdvo_eval PUBLIC rdvo_common rdvo_geometry nlohmann_json::nlohmann_json
+  opencv_core opencv_imgproc opencv_imgcodecs)
+target_include_directories(rdvo_eval PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+set(RDVO_EVAL_TESTS npy_test depth_metrics_test odom_metrics_test plot_test eval_cli_test)
+foreach(t ${RDVO_EVAL_TESTS})
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${t}.cc)
+    rdvo_add_test(eval_${t} SOURCES ${t}.cc LIBS rdvo_eval LABELS eval TIMEOUT 120)
+    target_compile_definitions(eval_${t} PRIVATE RDVO_EVAL_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+  endif()
+endforeach()
+
+# rdvo_infer: streaming inference (needs the model and pipeline libraries).
+if(TARGET rdvo_model AND TARGET rdvo_pipeline AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/infer.cc)
+  add_library(rdvo_infer STATIC infer.cc)
+  rdvo_torch_target(rdvo_infer)
+  target_link_libraries(rdvo_infer PUBLIC rdvo_eval rdvo_model rdvo_pipeline opencv_videoio)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/infer_test.cc)
+    rdvo_add_test(eval_infer_test SOURCES infer_test.cc TORCH LIBS rdvo_infer LABELS eval TIMEOUT 300)
+  endif()
+endif()
