@@ -1,10 +1,120 @@
 // rdvo train: Train DepthNet + PoseNet (run under mpirun for data parallelism).
+//
+// Shared flag names (--out, --config, --mode, --seed) are also used by other subcommands; they are
+// DECLAREd here and must be DEFINEd exactly once in the binary (see apps/common_flags.cc).
 #include <gflags/gflags.h>
+#include <glog/logging.h>
+
+#include <cstdio>
+#include <exception>
+#include <memory>
 
 #include "apps/command.h"
+#include "model/config.h"
+#include "train/comm.h"
+#include "train/shard_source.h"
+#include "train/trainer.h"
+
+DECLARE_string(out);
+DECLARE_string(config);
+DECLARE_string(mode);
+DECLARE_uint64(seed);
+
+DEFINE_string(data, "", "train: training shards (manifest.json or its folder)");
+DEFINE_string(val_data, "", "train: held-out shards for depth metrics every --val-every steps");
+DEFINE_string(resume, "", "train: continue exactly from a checkpoint dir (or an --out dir with `latest`)");
+DEFINE_string(preset, "paper", "train: loss/optimiser preset (paper | official)");
+DEFINE_string(norm, "", "train: override the model config's normalisation (batch | group | none)");
+DEFINE_int32(epochs, 0, "train: total epochs (0 = preset: 30)");
+DEFINE_int32(consecutive_epochs, -1, "train: curriculum: consecutive-view epochs before multi-view (-1 = preset: 20)");
+DEFINE_int64(max_steps, 0, "train: stop after this many global steps (0 = run all epochs)");
+DEFINE_int32(batch, 0, "train: windows per rank per step (0 = preset: paper 1, official 3)");
+DEFINE_double(lr, 0, "train: Adam learning rate (0 = preset: paper 2e-4, official 1e-4)");
+DEFINE_double(beta1, -1, "train: Adam beta1 (-1 = 0.9)");
+DEFINE_double(beta2, -1, "train: Adam beta2 (-1 = 0.999)");
+DEFINE_int64(ckpt_every, 0, "train: checkpoint every N steps (0 = only at the end and on SIGTERM/SIGUSR1)");
+DEFINE_int64(log_every, 1, "train: progress line every N steps (rank 0)");
+DEFINE_int64(val_every, 0, "train: with --val-data, depth metrics every N steps (0 = never)");
+DEFINE_bool(shuffle, true, "train: shuffle the windows every epoch (seeded)");
+DEFINE_string(photometric, "", "train: photometric error l1 | ssim (\"\" = preset)");
+DEFINE_double(ssim_alpha, -1, "train: SSIM share alpha of the ssim photometric error (-1 = 0.85)");
+DEFINE_string(view_weights, "", "train: multi-view decay paper (1/(2^d-1)) | official (1/(10*2^(d-1))) (\"\" = preset)");
+DEFINE_double(self_weight, -1, "train: weight of the self-warp term (-1 = preset: paper 0, official 0.1)");
+DEFINE_double(w_reprojection, -1, "train: reprojection weight (-1 = preset: 1)");
+DEFINE_double(w_mask, -1, "train: mask regularisation weight (-1 = preset: 0.05)");
+DEFINE_double(w_fb, -1, "train: forward-backward flow consistency weight (-1 = preset: 0.05)");
+DEFINE_double(w_smooth, -1, "train: edge-aware smoothness weight, unsupervised (-1 = preset: 1)");
+DEFINE_double(w_depth, -1, "train: supervised inverse-depth L1 weight (-1 = preset: paper 1, official 10)");
+DEFINE_double(w_grad_sim, -1, "train: supervised gradient-similarity weight (-1 = preset: paper 1, official 20)");
 
 namespace {
-int Run(int argc, char** argv) { return rdvo::cli::NotImplemented("train"); }
+
+int Run(int argc, char** argv) {
+  rdvo::train::MpiSession session(&argc, &argv);
+  rdvo::train::Communicator comm;
+  try {
+    if (argc > 1) throw std::invalid_argument(std::string("unexpected argument '") + argv[1] + "'");
+    if (FLAGS_data.empty()) throw std::invalid_argument("--data DIR (shards) is required");
+    if (FLAGS_out.empty()) throw std::invalid_argument("--out DIR is required");
+    const int threads = rdvo::cli::ApplyThreads();
+    using rdvo::train::TrainOptions;
+    TrainOptions o = TrainOptions::Preset(FLAGS_preset);
+    o.mode = rdvo::train::ParseTrainMode(FLAGS_mode.empty() ? "unsupervised" : FLAGS_mode);
+    if (FLAGS_epochs > 0) o.epochs = FLAGS_epochs;
+    if (FLAGS_consecutive_epochs >= 0) o.consecutive_epochs = FLAGS_consecutive_epochs;
+    o.max_steps = FLAGS_max_steps;
+    if (FLAGS_batch > 0) o.batch = FLAGS_batch;
+    if (FLAGS_lr > 0) o.lr = FLAGS_lr;
+    if (FLAGS_beta1 >= 0) o.beta1 = FLAGS_beta1;
+    if (FLAGS_beta2 >= 0) o.beta2 = FLAGS_beta2;
+    o.ckpt_every = FLAGS_ckpt_every;
+    o.log_every = FLAGS_log_every;
+    o.val_every = FLAGS_val_every;
+    o.seed = FLAGS_seed;
+    o.shuffle = FLAGS_shuffle;
+    auto& r = o.loss.reprojection;
+    auto& w = o.loss.weights;
+    if (!FLAGS_photometric.empty()) r.photometric = rdvo::train::ParsePhotometricKind(FLAGS_photometric);
+    if (FLAGS_ssim_alpha >= 0) r.ssim_alpha = FLAGS_ssim_alpha;
+    if (!FLAGS_view_weights.empty()) r.view_weights = rdvo::geometry::ParseViewWeightScheme(FLAGS_view_weights);
+    if (FLAGS_self_weight >= 0) r.self_weight = FLAGS_self_weight;
+    if (FLAGS_w_reprojection >= 0) w.reprojection = FLAGS_w_reprojection;
+    if (FLAGS_w_mask >= 0) w.mask_reg = FLAGS_w_mask;
+    if (FLAGS_w_fb >= 0) w.fb_consistency = FLAGS_w_fb;
+    if (FLAGS_w_smooth >= 0) w.smoothness = FLAGS_w_smooth;
+    if (FLAGS_w_depth >= 0) w.depth_l1 = FLAGS_w_depth;
+    if (FLAGS_w_grad_sim >= 0) w.grad_similarity = FLAGS_w_grad_sim;
+    o.loss.supervised = o.mode == rdvo::train::TrainMode::kSupervised;
+    o.Check();
+
+    auto cfg = rdvo::model::ModelConfig::Preset(FLAGS_config.empty() ? "tiny" : FLAGS_config);
+    if (!FLAGS_norm.empty()) cfg.norm = rdvo::model::ParseNormType(FLAGS_norm);
+    cfg.Check();
+    auto train = rdvo::train::OpenShardSource(FLAGS_data, cfg.height, cfg.width);
+    std::shared_ptr<const rdvo::train::WindowSource> val;
+    if (!FLAGS_val_data.empty()) val = rdvo::train::OpenShardSource(FLAGS_val_data, cfg.height, cfg.width);
+    rdvo::train::InstallStopSignalHandlers();
+    if (comm.is_root())
+      std::printf("rdvo train: %d rank(s) x %d thread(s), config %s (%dx%d), preset %s, mode %s, %ld windows\n",
+                  comm.world(), threads, cfg.name.c_str(), cfg.height, cfg.width, o.preset.c_str(),
+                  rdvo::train::ToString(o.mode).c_str(), static_cast<long>(train->size()));
+    rdvo::train::Trainer trainer(o, cfg, train, val, comm, FLAGS_out, FLAGS_resume);
+    const auto s = trainer.Run();
+    if (comm.is_root())
+      std::printf("rdvo train: %s at step %ld (%ld skipped); checkpoint %s\n",
+                  s.stopped_by_signal ? "stopped by signal" : "done", static_cast<long>(s.steps),
+                  static_cast<long>(s.skipped_steps), s.last_checkpoint.c_str());
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rdvo train (rank %d): %s\n", comm.rank(), e.what());
+    std::fflush(stderr);
+    return 1;
+  }
+}
+
 }  // namespace
 
-RDVO_REGISTER_COMMAND("train", "Train DepthNet + PoseNet (run under mpirun for data parallelism)", "mpirun -np R rdvo train --data DIR --out DIR", Run);
+RDVO_REGISTER_COMMAND("train", "Train DepthNet + PoseNet (run under mpirun for data parallelism)",
+                      "mpirun -np R rdvo train --data DIR --out DIR [--config tiny] [--preset paper|official] "
+                      "[--mode supervised|unsupervised] [--resume CKPT]",
+                      Run);

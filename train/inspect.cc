@@ -1,0 +1,104 @@
+#include "train/inspect.h"
+
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+
+#include "model/checkpoint.h"
+#include "train/trainer.h"
+
+namespace rdvo::train {
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+int64_t Count(const torch::nn::Module& m) {
+  int64_t n = 0;
+  for (const auto& p : m.parameters(true)) n += p.numel();
+  return n;
+}
+}  // namespace
+
+bool IsCheckpoint(const std::string& dir) {
+  const fs::path p(dir);
+  return (fs::exists(p / "model.pt") && fs::exists(p / "config.json")) || fs::exists(p / "latest");
+}
+
+int InspectCheckpoint(const std::string& path, bool as_json) {
+  try {
+    std::string dir = path;
+    if (!fs::exists(fs::path(dir) / "model.pt") && fs::exists(fs::path(dir) / "latest")) dir = ResolveCheckpoint(path);
+    const auto loaded = model::LoadModel(dir);
+    json out;
+    out["path"] = fs::absolute(dir).string();
+    {
+      std::ifstream in(fs::path(dir) / "config.json");
+      out["config"] = json::parse(in);
+    }
+    out["parameters"] = {{"depth", Count(*loaded.depth)},
+                         {"pose", Count(*loaded.pose)},
+                         {"total", Count(*loaded.depth) + Count(*loaded.pose)}};
+    const fs::path state_path = fs::path(dir) / "trainer_state.json";
+    if (fs::exists(state_path)) {
+      std::ifstream in(state_path);
+      const json s = json::parse(in);
+      for (const char* k : {"epoch", "step_in_epoch", "global_step", "skipped_steps", "world", "batch"})
+        if (s.contains(k)) out["training"][k] = s.at(k);
+      if (s.contains("last_metrics")) out["last_metrics"] = s.at("last_metrics");
+    }
+    const fs::path opt_path = fs::path(dir) / "optimizer.pt";
+    if (fs::exists(opt_path)) {
+      std::vector<torch::Tensor> params = loaded.depth->parameters();
+      for (auto& p : loaded.pose->parameters()) params.push_back(p);
+      torch::optim::Adam adam(params, torch::optim::AdamOptions(1e-3));
+      torch::serialize::InputArchive archive;
+      archive.load_from(opt_path.string());
+      adam.load(archive);
+      int64_t states = 0, moments = 0, max_step = 0;
+      for (const auto& kv : adam.state()) {
+        const auto& st = static_cast<const torch::optim::AdamParamState&>(*kv.second);
+        ++states;
+        moments += st.exp_avg().numel() + st.exp_avg_sq().numel();
+        max_step = std::max<int64_t>(max_step, st.step());
+      }
+      const auto& go = static_cast<const torch::optim::AdamOptions&>(adam.param_groups().at(0).options());
+      out["optimizer"] = {{"type", "Adam"},
+                          {"lr", go.lr()},
+                          {"betas", {std::get<0>(go.betas()), std::get<1>(go.betas())}},
+                          {"eps", go.eps()},
+                          {"param_states", states},
+                          {"moment_elements", moments},
+                          {"step", max_step}};
+    }
+    if (as_json) {
+      std::printf("%s\n", out.dump(2).c_str());
+      return 0;
+    }
+    std::printf("checkpoint %s\n", out["path"].get<std::string>().c_str());
+    const auto& m = out["config"]["model"];
+    std::printf("model: %s  %dx%d  width_mult %g  norm %s  rotation %s\n", m.value("name", "?").c_str(),
+                m.value("height", 0), m.value("width", 0), m.value("width_mult", 0.0), m.value("norm", "?").c_str(),
+                m.value("rotation", "?").c_str());
+    std::printf("parameters: depth %ld  pose %ld  total %ld\n", static_cast<long>(out["parameters"]["depth"].get<int64_t>()),
+                static_cast<long>(out["parameters"]["pose"].get<int64_t>()),
+                static_cast<long>(out["parameters"]["total"].get<int64_t>()));
+    if (out["config"].contains("train")) std::printf("train config: %s\n", out["config"]["train"].dump().c_str());
+    if (out.contains("training"))
+      std::printf("training: epoch %d  global step %ld  skipped steps %ld  (world %d, batch %d)\n",
+                  out["training"].value("epoch", 0), static_cast<long>(out["training"].value("global_step", int64_t{0})),
+                  static_cast<long>(out["training"].value("skipped_steps", int64_t{0})), out["training"].value("world", 0),
+                  out["training"].value("batch", 0));
+    if (out.contains("last_metrics")) std::printf("last metrics: %s\n", out["last_metrics"].dump().c_str());
+    if (out.contains("optimizer")) std::printf("optimizer: %s\n", out["optimizer"].dump().c_str());
+    else std::printf("optimizer: none (model-only checkpoint)\n");
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rdvo inspect: %s: %s\n", path.c_str(), e.what());
+    return 1;
+  }
+}
+
+}  // namespace rdvo::train

@@ -1,0 +1,651 @@
+#include "train/trainer.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <glog/logging.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <numeric>
+#include <random>
+#include <sstream>
+#include <stdexcept>
+
+#include "geometry/se3.h"
+#include "model/checkpoint.h"
+#include "model/sequence.h"
+#ifdef RDVO_HAVE_EVAL
+#include <opencv2/core.hpp>
+
+#include "eval/depth_metrics.h"
+#endif
+
+namespace rdvo::train {
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+
+volatile std::sig_atomic_t g_stop_signal = 0;
+extern "C" void OnStopSignal(int sig) { g_stop_signal = sig; }
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// Fixed order of the logged loss terms (the allreduce carries them as scalars).
+const std::vector<std::string>& TermNames() {
+  static const std::vector<std::string> names = {"total",       "reprojection", "mask_reg",  "photometric",
+                                                 "fb_consistency", "smoothness", "depth_l1", "grad_similarity"};
+  return names;
+}
+
+std::string Hex(const torch::Tensor& bytes) {
+  const auto t = bytes.contiguous();
+  const auto* p = t.data_ptr<uint8_t>();
+  static const char* digits = "0123456789abcdef";
+  std::string s;
+  s.reserve(t.numel() * 2);
+  for (int64_t i = 0; i < t.numel(); ++i) {
+    s.push_back(digits[p[i] >> 4]);
+    s.push_back(digits[p[i] & 15]);
+  }
+  return s;
+}
+
+torch::Tensor Unhex(const std::string& s, const std::string& where) {
+  if (s.size() % 2) throw std::runtime_error(where + ": odd-length hex string");
+  auto t = torch::empty({static_cast<int64_t>(s.size() / 2)}, torch::kUInt8);
+  auto* p = t.data_ptr<uint8_t>();
+  auto nib = [&](char c) -> int {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    throw std::runtime_error(where + ": bad hex digit");
+  };
+  for (size_t i = 0; i < s.size() / 2; ++i) p[i] = static_cast<uint8_t>(nib(s[2 * i]) * 16 + nib(s[2 * i + 1]));
+  return t;
+}
+
+json ReadJson(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(path + ": cannot open");
+  try {
+    return json::parse(in);
+  } catch (const std::exception& e) {
+    throw std::runtime_error(path + ": invalid JSON: " + e.what());
+  }
+}
+
+std::string FormatDuration(double seconds) {
+  if (!std::isfinite(seconds) || seconds < 0) return "?";
+  const int64_t s = static_cast<int64_t>(seconds + 0.5);
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), "%ld:%02ld:%02ld", static_cast<long>(s / 3600), static_cast<long>((s / 60) % 60),
+                static_cast<long>(s % 60));
+  return buf;
+}
+
+json LossOptionsToJson(const LossOptions& o) {
+  const auto& r = o.reprojection;
+  const auto& w = o.weights;
+  return {{"photometric", ToString(r.photometric)},
+          {"ssim_alpha", r.ssim_alpha},
+          {"view_weights", r.view_weights == geometry::ViewWeightScheme::kPaper ? "paper" : "official"},
+          {"self_weight", r.self_weight},
+          {"min_depth", r.min_depth},
+          {"grad_similarity_spacings", o.grad_similarity_spacings},
+          {"weights",
+           {{"reprojection", w.reprojection},
+            {"mask_reg", w.mask_reg},
+            {"fb_consistency", w.fb_consistency},
+            {"smoothness", w.smoothness},
+            {"depth_l1", w.depth_l1},
+            {"grad_similarity", w.grad_similarity}}}};
+}
+
+LossOptions LossOptionsFromJson(const json& j) {
+  LossOptions o;
+  auto& r = o.reprojection;
+  r.photometric = ParsePhotometricKind(j.at("photometric").get<std::string>());
+  r.ssim_alpha = j.at("ssim_alpha").get<double>();
+  r.view_weights = geometry::ParseViewWeightScheme(j.at("view_weights").get<std::string>());
+  r.self_weight = j.at("self_weight").get<double>();
+  r.min_depth = j.at("min_depth").get<double>();
+  o.grad_similarity_spacings = j.at("grad_similarity_spacings").get<std::vector<int>>();
+  const auto& w = j.at("weights");
+  o.weights.reprojection = w.at("reprojection").get<double>();
+  o.weights.mask_reg = w.at("mask_reg").get<double>();
+  o.weights.fb_consistency = w.at("fb_consistency").get<double>();
+  o.weights.smoothness = w.at("smoothness").get<double>();
+  o.weights.depth_l1 = w.at("depth_l1").get<double>();
+  o.weights.grad_similarity = w.at("grad_similarity").get<double>();
+  return o;
+}
+
+}  // namespace
+
+TrainMode ParseTrainMode(const std::string& name) {
+  if (name == "unsupervised") return TrainMode::kUnsupervised;
+  if (name == "supervised") return TrainMode::kSupervised;
+  throw std::invalid_argument("unknown training mode '" + name + "' (expected supervised | unsupervised)");
+}
+
+std::string ToString(TrainMode mode) { return mode == TrainMode::kSupervised ? "supervised" : "unsupervised"; }
+
+void TrainOptions::Check() const {
+  loss.Check();
+  auto fail = [](const std::string& m) { throw std::invalid_argument("TrainOptions: " + m); };
+  if (!(lr > 0) || !std::isfinite(lr)) fail("lr must be > 0");
+  if (!(beta1 >= 0 && beta1 < 1 && beta2 >= 0 && beta2 < 1)) fail("Adam betas must be in [0, 1)");
+  if (!(adam_eps > 0)) fail("adam_eps must be > 0");
+  if (batch < 1) fail("batch must be >= 1, got " + std::to_string(batch));
+  if (epochs < 1) fail("epochs must be >= 1");
+  if (consecutive_epochs < 0) fail("consecutive_epochs must be >= 0");
+  if (max_steps < 0 || ckpt_every < 0 || log_every < 0 || val_every < 0)
+    fail("max_steps, ckpt_every, log_every and val_every must be >= 0");
+}
+
+json TrainOptions::ToJson() const {
+  return {{"preset", preset},       {"mode", ToString(mode)},     {"loss", LossOptionsToJson(loss)},
+          {"lr", lr},               {"beta1", beta1},             {"beta2", beta2},
+          {"adam_eps", adam_eps},   {"batch", batch},             {"epochs", epochs},
+          {"consecutive_epochs", consecutive_epochs},             {"max_steps", max_steps},
+          {"ckpt_every", ckpt_every}, {"log_every", log_every},   {"val_every", val_every},
+          {"seed", seed},           {"shuffle", shuffle}};
+}
+
+TrainOptions TrainOptions::FromJson(const json& j) {
+  TrainOptions o;
+  o.preset = j.at("preset").get<std::string>();
+  o.mode = ParseTrainMode(j.at("mode").get<std::string>());
+  o.loss = LossOptionsFromJson(j.at("loss"));
+  o.loss.supervised = o.mode == TrainMode::kSupervised;
+  o.lr = j.at("lr").get<double>();
+  o.beta1 = j.at("beta1").get<double>();
+  o.beta2 = j.at("beta2").get<double>();
+  o.adam_eps = j.at("adam_eps").get<double>();
+  o.batch = j.at("batch").get<int>();
+  o.epochs = j.at("epochs").get<int>();
+  o.consecutive_epochs = j.at("consecutive_epochs").get<int>();
+  o.max_steps = j.at("max_steps").get<int64_t>();
+  o.ckpt_every = j.at("ckpt_every").get<int64_t>();
+  o.log_every = j.at("log_every").get<int64_t>();
+  o.val_every = j.at("val_every").get<int64_t>();
+  o.seed = j.at("seed").get<uint64_t>();
+  o.shuffle = j.at("shuffle").get<bool>();
+  o.Check();
+  return o;
+}
+
+TrainOptions TrainOptions::Preset(const std::string& name) {
+  TrainOptions o;
+  o.preset = name;
+  auto& r = o.loss.reprojection;
+  auto& w = o.loss.weights;
+  if (name == "paper") {
+    // Wang et al. 2019, Sec. 4: L1 photometric, lambda(d) = 1/(2^d - 1), depth 1.0, smoothness 1.0,
+    // fb-consistency 0.05, mask regularisation 0.05, Adam(0.9, 0.999), lr 2e-4, 20 + 10 epochs.
+    // The paper gives no gradient-similarity weight; 1.0 is our choice for --mode supervised.
+    r.photometric = PhotometricKind::kL1;
+    r.view_weights = geometry::ViewWeightScheme::kPaper;
+    r.self_weight = 0.0;
+    w = LossWeights{};
+    w.depth_l1 = 1.0;
+    w.grad_similarity = 1.0;
+    o.lr = 2e-4;
+    o.batch = 1;
+    o.epochs = 30;
+    o.consecutive_epochs = 20;
+  } else if (name == "official") {
+    // The released code: SSIM photometric (alpha 0.85), lambda(d) = 1/(10 * 2^(d-1)), self-warp 0.1,
+    // depth L1 10, gradient similarity (spacings 1,2,4,8) 20, lr 1e-4, batch 3.
+    r.photometric = PhotometricKind::kSsim;
+    r.ssim_alpha = 0.85;
+    r.view_weights = geometry::ViewWeightScheme::kOfficial;
+    r.self_weight = 0.1;
+    w = LossWeights{};
+    w.depth_l1 = 10.0;
+    w.grad_similarity = 20.0;
+    o.loss.grad_similarity_spacings = {1, 2, 4, 8};
+    o.lr = 1e-4;
+    o.batch = 3;
+    o.epochs = 30;
+    o.consecutive_epochs = 20;
+  } else {
+    throw std::invalid_argument("unknown training preset '" + name + "' (expected paper | official)");
+  }
+  return o;
+}
+
+int64_t StepsPerEpoch(int64_t size, int world, int batch) {
+  if (size <= 0) throw std::invalid_argument("the training set is empty");
+  const int64_t per_step = static_cast<int64_t>(world) * batch;
+  return (size + per_step - 1) / per_step;
+}
+
+std::vector<int64_t> RankWindows(int64_t size, int rank, int world, uint64_t seed, int epoch, bool shuffle,
+                                 int batch) {
+  TORCH_CHECK(world >= 1 && rank >= 0 && rank < world && batch >= 1, "RankWindows: bad rank/world/batch");
+  std::vector<int64_t> order(size);
+  std::iota(order.begin(), order.end(), 0);
+  if (shuffle) {
+    std::mt19937_64 rng(seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(epoch) + 1);
+    for (int64_t i = size - 1; i > 0; --i) {  // Fisher-Yates with our own draw (portable across libstdc++)
+      const int64_t j = static_cast<int64_t>(rng() % static_cast<uint64_t>(i + 1));
+      std::swap(order[i], order[j]);
+    }
+  }
+  const int64_t total = StepsPerEpoch(size, world, batch) * world * batch;
+  std::vector<int64_t> mine;
+  mine.reserve(total / world);
+  for (int64_t k = rank; k < total; k += world) mine.push_back(order[k % size]);
+  return mine;
+}
+
+TrainBatch MakeBatch(const std::vector<TrainWindow>& windows) {
+  TORCH_CHECK(!windows.empty(), "MakeBatch: no windows");
+  std::vector<torch::Tensor> images, Ks, depths;
+  bool all_depth = true;
+  for (const auto& w : windows) {
+    TORCH_CHECK(w.images.dim() == 4 && w.images.size(1) == 3, "window images must be [T, 3, H, W], got ",
+                w.images.sizes());
+    TORCH_CHECK(w.images.sizes() == windows[0].images.sizes(), "windows of one batch differ in shape: ",
+                w.images.sizes(), " vs ", windows[0].images.sizes());
+    images.push_back(w.images.to(torch::kFloat));
+    Ks.push_back(w.K.to(torch::kFloat));
+    all_depth = all_depth && w.depth.defined();
+    if (w.depth.defined()) depths.push_back(w.depth.to(torch::kFloat));
+  }
+  TrainBatch b;
+  b.images = torch::stack(images, 0);
+  b.K = torch::stack(Ks, 0);
+  if (all_depth) b.depth = torch::stack(depths, 0);
+  return b;
+}
+
+LossTerms TrainingLoss(model::DepthNet& depth, model::PoseNet& pose, const TrainBatch& batch,
+                       const LossOptions& options, geometry::RotationParam rotation) {
+  TORCH_CHECK(batch.images.dim() == 5, "batch images must be [B, T, 3, H, W], got ", batch.images.sizes());
+  TORCH_CHECK(batch.images.size(1) >= 2, "training windows need at least 2 frames, got ", batch.images.size(1));
+  const auto out = model::RunForwardBackward(depth, pose, batch.images);
+  const auto P_fw = geometry::PoseVecToMatrix(out.forward.pose_vec, rotation);
+  const auto P_bw = geometry::PoseVecToMatrix(out.backward.pose_vec, rotation);
+  return ComputeLosses(batch.images, out.forward.inv_depth, P_fw, out.backward.inv_depth, P_bw, batch.K,
+                       batch.depth, options);
+}
+
+std::map<std::string, double> Evaluate(model::DepthNet& depth, model::PoseNet& pose, const WindowSource& source,
+                                       const LossOptions& options, geometry::RotationParam rotation,
+                                       int64_t max_windows) {
+  torch::NoGradGuard no_grad;
+  const bool was_training = depth->is_training();
+  depth->eval();
+  pose->eval();
+  const int64_t n = max_windows > 0 ? std::min(max_windows, source.size()) : source.size();
+  double photometric = 0, depth_l1 = 0;
+  int64_t with_depth = 0;
+#ifdef RDVO_HAVE_EVAL
+  std::vector<eval::DepthImageResult> images;
+#endif
+  ReprojectionOptions rep = options.reprojection;
+  rep.multi_view = false;
+  for (int64_t i = 0; i < n; ++i) {
+    const auto b = MakeBatch({source.Get(i)});
+    const auto seq = model::RunSequence(depth, pose, b.images);
+    const auto P = geometry::PoseVecToMatrix(seq.pose_vec, rotation);
+    photometric += MultiViewReprojection(b.images, seq.inv_depth, P, b.K, rep).consecutive_photometric.item<double>();
+    if (b.depth.defined()) {
+      depth_l1 += InverseDepthL1(seq.inv_depth, b.depth).item<double>();
+      ++with_depth;
+#ifdef RDVO_HAVE_EVAL
+      const int64_t T = b.images.size(1), H = b.images.size(3), W = b.images.size(4);
+      for (int64_t t = 0; t < T; ++t) {
+        auto pred = (1.0 / seq.inv_depth[0][t][0]).contiguous().to(torch::kFloat);
+        auto gt = b.depth[0][t][0].contiguous().to(torch::kFloat);
+        cv::Mat pm(static_cast<int>(H), static_cast<int>(W), CV_32F, pred.data_ptr<float>());
+        cv::Mat gm(static_cast<int>(H), static_cast<int>(W), CV_32F, gt.data_ptr<float>());
+        eval::DepthEvalOptions eo;
+        eo.crop = eval::DepthCrop::kNone;
+        eo.median_scaling = true;
+        if (cv::countNonZero(gm > eo.min_depth) == 0) continue;
+        images.push_back(eval::EvaluateDepthImage(pm.clone(), gm.clone(), eo, "val"));
+      }
+#endif
+    }
+  }
+  if (was_training) {
+    depth->train();
+    pose->train();
+  }
+  std::map<std::string, double> m;
+  m["photometric"] = n > 0 ? photometric / n : 0.0;
+  if (with_depth > 0) m["depth_l1"] = depth_l1 / with_depth;
+#ifdef RDVO_HAVE_EVAL
+  if (!images.empty()) {
+    const auto s = eval::Summarize(images, true);
+    const auto names = eval::DepthMetrics::Names();
+    const auto values = s.mean.Values();
+    for (size_t k = 0; k < names.size(); ++k) m[names[k]] = values[k];
+  }
+#endif
+  return m;
+}
+
+void InstallStopSignalHandlers() {
+  std::signal(SIGTERM, OnStopSignal);
+  std::signal(SIGUSR1, OnStopSignal);
+}
+bool StopRequested() { return g_stop_signal != 0; }
+void ClearStopRequest() { g_stop_signal = 0; }
+
+std::string ResolveCheckpoint(const std::string& path) {
+  const fs::path p(path);
+  if (fs::exists(p / "trainer_state.json")) return p.string();
+  if (fs::exists(p / "latest")) {
+    std::ifstream in(p / "latest");
+    std::string name;
+    std::getline(in, name);
+    if (name.empty()) throw std::runtime_error((p / "latest").string() + ": empty");
+    const fs::path dir = p / name;
+    if (!fs::exists(dir / "trainer_state.json"))
+      throw std::runtime_error((p / "latest").string() + " names " + dir.string() +
+                               ", which has no trainer_state.json");
+    return dir.string();
+  }
+  throw std::runtime_error("no training checkpoint at " + path +
+                           " (expected a checkpoint directory with trainer_state.json, or an output directory "
+                           "with a `latest` file)");
+}
+
+Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::shared_ptr<const WindowSource> train,
+                 std::shared_ptr<const WindowSource> val, const Communicator& comm, std::string out_dir,
+                 const std::string& resume)
+    : options_(std::move(options)),
+      model_config_(std::move(model_config)),
+      train_(std::move(train)),
+      val_(std::move(val)),
+      comm_(comm),
+      out_dir_(std::move(out_dir)) {
+  options_.loss.supervised = options_.mode == TrainMode::kSupervised;
+  options_.Check();
+  model_config_.Check();
+  if (!train_ || train_->size() == 0) throw std::invalid_argument("Trainer: the training set is empty");
+  if (out_dir_.empty()) throw std::invalid_argument("Trainer: an output directory is required");
+  {
+    const auto w = train_->Get(0);
+    TORCH_CHECK(w.images.dim() == 4 && w.images.size(2) == model_config_.height &&
+                    w.images.size(3) == model_config_.width,
+                "training windows are ", w.images.sizes(), " but the model config '", model_config_.name,
+                "' expects ", model_config_.height, "x", model_config_.width, " frames");
+    if (options_.loss.supervised && !w.depth.defined())
+      throw std::invalid_argument("--mode supervised needs ground-truth depth, but the training data has none");
+  }
+  torch::manual_seed(options_.seed);  // identical initialisation on every rank (and broadcast anyway)
+  std::string resume_dir;
+  if (!resume.empty()) {
+    resume_dir = ResolveCheckpoint(resume);
+    model::CheckConfigMatches(model_config_, model::LoadModelConfig(resume_dir), "--resume " + resume_dir);
+    auto loaded = model::LoadModel(resume_dir);
+    depth_ = loaded.depth;
+    pose_ = loaded.pose;
+  } else {
+    depth_ = model::DepthNet(model_config_);
+    pose_ = model::PoseNet(model_config_);
+  }
+  depth_->train();
+  pose_->train();
+  comm_.BroadcastModule(*depth_);
+  comm_.BroadcastModule(*pose_);
+
+  std::vector<torch::Tensor> params = depth_->parameters();
+  for (auto& p : pose_->parameters()) params.push_back(p);
+  optimizer_ = std::make_unique<torch::optim::Adam>(
+      params, torch::optim::AdamOptions(options_.lr).betas({options_.beta1, options_.beta2}).eps(options_.adam_eps));
+  auto state = GradientSynchronizer::CollectState({depth_.ptr().get(), pose_.ptr().get()});
+  sync_ = std::make_unique<GradientSynchronizer>(state.first, state.second, static_cast<int>(TermNames().size()),
+                                                 comm_);
+  steps_per_epoch_ = StepsPerEpoch(train_->size(), comm_.world(), options_.batch);
+  if (!resume_dir.empty()) LoadCheckpoint(resume_dir);
+  if (comm_.is_root()) fs::create_directories(out_dir_);
+  comm_.Barrier();
+}
+
+void Trainer::LoadCheckpoint(const std::string& dir) {
+  const std::string opt_path = (fs::path(dir) / "optimizer.pt").string();
+  if (!fs::exists(opt_path)) throw std::runtime_error(opt_path + ": missing (not a training checkpoint)");
+  try {
+    torch::serialize::InputArchive archive;
+    archive.load_from(opt_path);
+    optimizer_->load(archive);
+  } catch (const c10::Error& e) {
+    throw std::runtime_error(opt_path + ": cannot load the optimizer state: " + e.what_without_backtrace());
+  }
+  const std::string state_path = (fs::path(dir) / "trainer_state.json").string();
+  const json s = ReadJson(state_path);
+  try {
+    epoch_ = s.at("epoch").get<int>();
+    step_in_epoch_ = s.at("step_in_epoch").get<int64_t>();
+    global_step_ = s.at("global_step").get<int64_t>();
+    skipped_steps_ = s.at("skipped_steps").get<int64_t>();
+    const int world = s.at("world").get<int>();
+    const int batch = s.at("batch").get<int>();
+    const int64_t windows = s.at("sampler").at("dataset_size").get<int64_t>();
+    if (world != comm_.world() || batch != options_.batch || windows != train_->size())
+      LOG(WARNING) << state_path << ": written with world " << world << ", batch " << batch << ", " << windows
+                   << " windows; now " << comm_.world() << ", " << options_.batch << ", " << train_->size()
+                   << ": the data order will differ from an uninterrupted run";
+    if (step_in_epoch_ >= steps_per_epoch_) {
+      ++epoch_;
+      step_in_epoch_ = 0;
+    }
+    auto gen = at::detail::getDefaultCPUGenerator();
+    std::lock_guard<std::mutex> lock(gen.mutex());
+    gen.set_state(Unhex(s.at("rng").at("torch_cpu").get<std::string>(), state_path));
+    if (s.contains("last_metrics")) last_metrics_ = s.at("last_metrics");
+  } catch (const json::exception& e) {
+    throw std::runtime_error(state_path + ": " + e.what());
+  }
+}
+
+torch::Tensor Trainer::FlatState() const {
+  std::vector<torch::Tensor> parts;
+  for (const auto* m : {static_cast<const torch::nn::Module*>(depth_.get()),
+                        static_cast<const torch::nn::Module*>(pose_.get())}) {
+    for (const auto& p : m->named_parameters(true)) parts.push_back(p.value().detach().reshape({-1}).to(torch::kDouble));
+    for (const auto& b : m->named_buffers(true)) parts.push_back(b.value().detach().reshape({-1}).to(torch::kDouble));
+  }
+  return torch::cat(parts);
+}
+
+Trainer::StepLog Trainer::Step() {
+  if (epoch_windows_for_ != epoch_) {
+    epoch_windows_ = RankWindows(train_->size(), comm_.rank(), comm_.world(), options_.seed, epoch_,
+                                 options_.shuffle, options_.batch);
+    epoch_windows_for_ = epoch_;
+  }
+  const double t0 = Now();
+  std::vector<TrainWindow> windows;
+  for (int b = 0; b < options_.batch; ++b) windows.push_back(train_->Get(epoch_windows_.at(step_in_epoch_ * options_.batch + b)));
+  const TrainBatch batch = MakeBatch(windows);
+
+  LossOptions lo = options_.loss;
+  lo.reprojection.multi_view = MultiViewNow();
+  optimizer_->zero_grad();
+  const LossTerms terms = TrainingLoss(depth_, pose_, batch, lo, model_config_.rotation);
+  const bool local_bad = !std::isfinite(terms.total.item<double>());
+  if (!local_bad) terms.total.backward();
+  std::vector<double> scalars;
+  for (const auto& name : TermNames()) {
+    const auto it = terms.terms.find(name);
+    scalars.push_back(it == terms.terms.end() ? 0.0 : it->second.item<double>());
+  }
+  const auto r = sync_->Synchronize(scalars, local_bad, StopRequested());
+  if (!r.skip) {
+    optimizer_->step();
+  } else {
+    ++skipped_steps_;
+    if (comm_.is_root())
+      LOG(WARNING) << "step " << global_step_ + 1 << ": non-finite loss or gradient on " << r.non_finite_ranks
+                   << " rank(s); skipped on every rank (" << skipped_steps_ << " skipped so far)";
+  }
+  StepLog log;
+  log.epoch = epoch_;
+  ++global_step_;
+  if (++step_in_epoch_ >= steps_per_epoch_) {
+    ++epoch_;
+    step_in_epoch_ = 0;
+  }
+  log.step = global_step_;
+  log.skipped = r.skip;
+  for (size_t k = 0; k < TermNames().size(); ++k)
+    if (terms.terms.count(TermNames()[k])) log.terms[TermNames()[k]] = r.scalars[k];
+  log.step_seconds = Now() - t0;
+  log.allreduce_seconds = r.allreduce_seconds;
+  if (r.stop) g_stop_signal = g_stop_signal ? g_stop_signal : SIGTERM;  // every rank stops at this step
+  return log;
+}
+
+void Trainer::Log(const StepLog& log, double frames_per_s) {
+  if (!comm_.is_root()) return;
+  json line = {{"step", log.step},
+               {"epoch", log.epoch},
+               {"lr", options_.lr},
+               {"skipped", log.skipped},
+               {"skipped_steps", skipped_steps_},
+               {"step_time", log.step_seconds},
+               {"allreduce_time", log.allreduce_seconds},
+               {"frames_per_s", frames_per_s},
+               {"world", comm_.world()},
+               {"multi_view", log.epoch >= options_.consecutive_epochs}};
+  for (const auto& [k, v] : log.terms) line["loss"][k] = v;
+  last_metrics_ = line;
+  {
+    std::ofstream out((fs::path(out_dir_) / "metrics.jsonl").string(), std::ios::app);
+    if (!out) throw std::runtime_error(out_dir_ + "/metrics.jsonl: cannot open for appending");
+    out << line.dump() << "\n";
+  }
+  if (options_.quiet || options_.log_every == 0 || log.step % options_.log_every != 0) return;
+  const int64_t total_steps = options_.max_steps > 0 ? std::min<int64_t>(options_.max_steps, options_.epochs * steps_per_epoch_)
+                                                     : options_.epochs * steps_per_epoch_;
+  const double elapsed = Now() - run_start_;
+  const int64_t done = log.step - run_start_step_;
+  const double eta = done > 0 ? elapsed / done * (total_steps - log.step) : NAN;
+  std::ostringstream s;
+  s << "epoch " << log.epoch + 1 << "/" << options_.epochs << " step " << log.step << "/" << total_steps;
+  for (const auto& [k, v] : log.terms) {
+    char buf[64];
+    std::snprintf(buf, sizeof(buf), " %s=%.4g", k.c_str(), v);
+    s << buf;
+  }
+  char buf[160];
+  std::snprintf(buf, sizeof(buf), " | %.2f frames/s | step %.3fs (allreduce %.1f%%) | ETA %s%s", frames_per_s,
+                log.step_seconds, 100.0 * log.allreduce_seconds / std::max(1e-12, log.step_seconds),
+                FormatDuration(eta).c_str(), log.skipped ? " | SKIPPED (non-finite)" : "");
+  s << buf;
+  std::printf("%s\n", s.str().c_str());
+  std::fflush(stdout);
+}
+
+std::string Trainer::SaveCheckpoint() {
+  comm_.AverageBuffers(*depth_);  // identical already (synchronised every step); makes it explicit
+  comm_.AverageBuffers(*pose_);
+  char name[64];
+  std::snprintf(name, sizeof(name), "ckpt-%08ld", static_cast<long>(global_step_));
+  const fs::path final_dir = fs::path(out_dir_) / name;
+  if (comm_.is_root()) {
+    const fs::path tmp = fs::path(out_dir_) / (std::string(".") + name + ".tmp");
+    std::error_code ec;
+    fs::remove_all(tmp, ec);
+    fs::create_directories(tmp);
+    model::SaveModel(tmp.string(), model_config_, depth_, pose_);
+    {
+      torch::serialize::OutputArchive archive;
+      optimizer_->save(archive);
+      archive.save_to((tmp / "optimizer.pt").string());
+    }
+    json config = ReadJson((tmp / "config.json").string());
+    config["train"] = options_.ToJson();
+    model::WriteJsonAtomic((tmp / "config.json").string(), config);
+    json state;
+    state["epoch"] = epoch_;
+    state["step_in_epoch"] = step_in_epoch_;
+    state["global_step"] = global_step_;
+    state["skipped_steps"] = skipped_steps_;
+    state["world"] = comm_.world();
+    state["batch"] = options_.batch;
+    state["sampler"] = {{"dataset_size", train_->size()},
+                        {"epoch", epoch_},
+                        {"position", step_in_epoch_ * options_.batch},
+                        {"steps_per_epoch", steps_per_epoch_},
+                        {"seed", options_.seed},
+                        {"shuffle", options_.shuffle}};
+    {
+      auto gen = at::detail::getDefaultCPUGenerator();
+      std::lock_guard<std::mutex> lock(gen.mutex());
+      state["rng"] = {{"torch_cpu", Hex(gen.get_state())}};
+    }
+    state["last_metrics"] = last_metrics_;
+    state["config"] = {{"model", model_config_.ToJson()}, {"train", options_.ToJson()}};
+    model::WriteJsonAtomic((tmp / "trainer_state.json").string(), state);
+    fs::remove_all(final_dir, ec);
+    fs::rename(tmp, final_dir);
+    model::WriteFileAtomic((fs::path(out_dir_) / "latest").string(), std::string(name) + "\n");
+  }
+  comm_.Barrier();
+  return final_dir.string();
+}
+
+Trainer::Summary Trainer::Run() {
+  Summary summary;
+  const int64_t total_steps = options_.max_steps > 0
+                                  ? std::min<int64_t>(options_.max_steps, options_.epochs * steps_per_epoch_)
+                                  : options_.epochs * steps_per_epoch_;
+  run_start_ = Now();
+  run_start_step_ = global_step_;
+  const int64_t frames_per_step =
+      static_cast<int64_t>(comm_.world()) * options_.batch * train_->Get(0).images.size(0);
+  bool saved_now = false;
+  while (global_step_ < total_steps && epoch_ < options_.epochs) {
+    const StepLog log = Step();
+    saved_now = false;
+    summary.history.push_back(log);
+    Log(log, frames_per_step / std::max(1e-9, log.step_seconds));
+    if (options_.val_every > 0 && val_ && global_step_ % options_.val_every == 0) {
+      if (comm_.is_root()) {
+        const auto m = Evaluate(depth_, pose_, *val_, options_.loss, model_config_.rotation);
+        json line = {{"step", global_step_}, {"val", m}};
+        std::ofstream((fs::path(out_dir_) / "metrics.jsonl").string(), std::ios::app) << line.dump() << "\n";
+        if (!options_.quiet) {
+          std::printf("validation at step %ld:", static_cast<long>(global_step_));
+          for (const auto& [k, v] : m) std::printf(" %s=%.4g", k.c_str(), v);
+          std::printf("\n");
+          std::fflush(stdout);
+        }
+        last_metrics_["val"] = m;
+      }
+      comm_.Barrier();
+    }
+    if (StopRequested()) {
+      summary.stopped_by_signal = true;
+      summary.last_checkpoint = SaveCheckpoint();
+      saved_now = true;
+      if (comm_.is_root())
+        LOG(INFO) << "stop signal: checkpoint written to " << summary.last_checkpoint << " at step " << global_step_;
+      break;
+    }
+    if (options_.ckpt_every > 0 && global_step_ % options_.ckpt_every == 0) {
+      summary.last_checkpoint = SaveCheckpoint();
+      saved_now = true;
+    }
+  }
+  if (!saved_now) summary.last_checkpoint = SaveCheckpoint();
+  summary.steps = global_step_;
+  summary.skipped_steps = skipped_steps_;
+  return summary;
+}
+
+}  // namespace rdvo::train

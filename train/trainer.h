@@ -1,0 +1,181 @@
+// The data-parallel trainer: S_fw and its reverse S_bw through the shared-weight nets, the paper's
+// losses, one fused gradient allreduce per step, Adam, atomic checkpoints and exact resume.
+//
+// Data parallelism: every rank holds the same weights (rank 0 broadcasts parameters and buffers at
+// start), reads its own windows (RankWindows: an equal count per rank), computes the loss of its
+// batch, and GradientSynchronizer averages gradients + BN running statistics in one allreduce.
+// Determinism: the window order is a pure function of (seed, epoch); steps run in a fixed order on
+// fixed thread counts, so 2K steps straight == K steps + checkpoint + --resume + K steps, bit for bit.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <torch/optim/optimizer.h>
+#include <torch/types.h>
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "model/config.h"
+#include "model/depth_net.h"
+#include "model/pose_net.h"
+#include "train/comm.h"
+#include "train/losses.h"
+
+namespace rdvo::train {
+
+enum class TrainMode { kUnsupervised, kSupervised };
+TrainMode ParseTrainMode(const std::string& name);  // "unsupervised" | "supervised"
+std::string ToString(TrainMode mode);
+
+struct TrainOptions {
+  std::string preset = "paper";
+  TrainMode mode = TrainMode::kUnsupervised;
+  LossOptions loss;  // loss.supervised follows `mode`
+  double lr = 2e-4;
+  double beta1 = 0.9, beta2 = 0.999;
+  double adam_eps = 1e-8;
+  int batch = 1;                  // windows per rank per step
+  int epochs = 30;                // total epochs
+  int consecutive_epochs = 20;    // curriculum: consecutive-view reprojection for these, then multi-view
+  int64_t max_steps = 0;          // > 0: stop after this many global steps (even mid-epoch)
+  int64_t ckpt_every = 0;         // > 0: checkpoint every N steps (plus at the end / on a signal)
+  int64_t log_every = 1;          // progress line every N steps (rank 0)
+  int64_t val_every = 0;          // > 0 and a validation source: depth metrics every N steps
+  uint64_t seed = 1;
+  bool shuffle = true;
+  bool quiet = false;             // no progress lines (metrics file still written)
+
+  void Check() const;
+  nlohmann::json ToJson() const;
+  static TrainOptions FromJson(const nlohmann::json& j);
+  // "paper" | "official" (see train/README or trainer.cc for the values).
+  static TrainOptions Preset(const std::string& name);
+};
+
+// One training window (time order).
+struct TrainWindow {
+  torch::Tensor images;  // [T, 3, H, W] float [0, 1]
+  torch::Tensor K;       // [3, 3] float at the network resolution
+  torch::Tensor depth;   // [T, 1, H, W] float metres, 0 = missing; undefined when there is none
+};
+
+class WindowSource {
+ public:
+  virtual ~WindowSource() = default;
+  virtual int64_t size() const = 0;
+  virtual TrainWindow Get(int64_t index) const = 0;
+};
+
+// An in-memory source (tests, small data sets).
+class VectorWindowSource : public WindowSource {
+ public:
+  explicit VectorWindowSource(std::vector<TrainWindow> windows) : windows_(std::move(windows)) {}
+  int64_t size() const override { return static_cast<int64_t>(windows_.size()); }
+  TrainWindow Get(int64_t index) const override { return windows_.at(index); }
+
+ private:
+  std::vector<TrainWindow> windows_;
+};
+
+// The windows of `rank` for `epoch`: a seeded permutation of [0, size) (identity when !shuffle),
+// padded by wrap-around to a multiple of world * batch, then every world-th starting at rank. Every
+// rank gets the same count (StepsPerEpoch * batch).
+std::vector<int64_t> RankWindows(int64_t size, int rank, int world, uint64_t seed, int epoch, bool shuffle,
+                                 int batch);
+int64_t StepsPerEpoch(int64_t size, int world, int batch);
+
+struct TrainBatch {
+  torch::Tensor images;  // [B, T, 3, H, W]
+  torch::Tensor K;       // [B, 3, 3]
+  torch::Tensor depth;   // [B, T, 1, H, W] or undefined (when any window lacks depth)
+};
+TrainBatch MakeBatch(const std::vector<TrainWindow>& windows);
+
+// Forward (S_fw and S_bw as one batch of 2B) + all loss terms; no backward.
+LossTerms TrainingLoss(model::DepthNet& depth, model::PoseNet& pose, const TrainBatch& batch,
+                       const LossOptions& options, geometry::RotationParam rotation);
+
+// Held-out evaluation: mean inverse-depth L1 on valid GT pixels, the consecutive-view photometric
+// error and (with eval/) abs_rel of depth with median scaling. Nets in eval mode, no gradient.
+std::map<std::string, double> Evaluate(model::DepthNet& depth, model::PoseNet& pose, const WindowSource& source,
+                                       const LossOptions& options, geometry::RotationParam rotation,
+                                       int64_t max_windows = 0);
+
+// SIGTERM / SIGUSR1 set a flag that the trainer exchanges in its next allreduce.
+void InstallStopSignalHandlers();
+bool StopRequested();
+void ClearStopRequest();
+
+class Trainer {
+ public:
+  struct StepLog {
+    int64_t step = 0;  // global step after this one
+    int epoch = 0;
+    bool skipped = false;
+    std::map<std::string, double> terms;  // averaged over ranks
+    double step_seconds = 0, allreduce_seconds = 0;
+  };
+  struct Summary {
+    int64_t steps = 0;          // global steps done (including resumed ones)
+    int64_t skipped_steps = 0;
+    bool stopped_by_signal = false;
+    std::string last_checkpoint;
+    std::vector<StepLog> history;  // steps of this run
+  };
+
+  // out_dir: checkpoints + metrics.jsonl (rank 0). resume: "" or a checkpoint dir / an out dir with
+  // `latest`. The model config must match the checkpoint's, or the constructor throws.
+  Trainer(TrainOptions options, model::ModelConfig model_config, std::shared_ptr<const WindowSource> train,
+          std::shared_ptr<const WindowSource> val, const Communicator& comm, std::string out_dir,
+          const std::string& resume = "");
+
+  Summary Run();
+  // One step (exposed for tests); returns its log.
+  StepLog Step();
+  // Writes a checkpoint of the current state (rank 0 writes, every rank must call). Returns its path.
+  std::string SaveCheckpoint();
+
+  model::DepthNet& depth() { return depth_; }
+  model::PoseNet& pose() { return pose_; }
+  int64_t global_step() const { return global_step_; }
+  int epoch() const { return epoch_; }
+  const TrainOptions& options() const { return options_; }
+  // All parameters and buffers of both nets, flattened (for bit-identity checks).
+  torch::Tensor FlatState() const;
+
+ private:
+  void LoadCheckpoint(const std::string& dir);
+  void Log(const StepLog& log, double frames_per_s);
+  bool MultiViewNow() const { return epoch_ >= options_.consecutive_epochs; }
+
+  TrainOptions options_;
+  model::ModelConfig model_config_;
+  std::shared_ptr<const WindowSource> train_, val_;
+  const Communicator& comm_;
+  std::string out_dir_;
+  model::DepthNet depth_{nullptr};
+  model::PoseNet pose_{nullptr};
+  std::unique_ptr<torch::optim::Optimizer> optimizer_;
+  std::unique_ptr<GradientSynchronizer> sync_;
+  std::vector<std::string> term_names_;
+  int epoch_ = 0;
+  int64_t step_in_epoch_ = 0;
+  int64_t global_step_ = 0;
+  int64_t skipped_steps_ = 0;
+  int64_t steps_per_epoch_ = 0;
+  std::vector<int64_t> epoch_windows_;
+  int epoch_windows_for_ = -1;
+  nlohmann::json last_metrics_;
+  double run_start_ = 0;
+  int64_t run_start_step_ = 0;
+};
+
+// Checkpoint helpers. A checkpoint directory holds model.pt + config.json (model/) plus
+// optimizer.pt and trainer_state.json; `latest` in the out dir names the newest one.
+std::string ResolveCheckpoint(const std::string& path);  // checkpoint dir, or out dir with `latest`
+
+}  // namespace rdvo::train

@@ -1,0 +1,119 @@
+// Data-parallel training under mpirun -np 2 (1 thread per rank): the averaged gradient of 2 ranks x 1
+// window equals 1 rank x the same 2 windows, and parameters stay bit-identical across ranks.
+#include <gtest/gtest.h>
+#include <mpi.h>
+#include <torch/torch.h>
+
+#include "model/config.h"
+#include "tests/test_util.h"
+#include "train/comm.h"
+#include "train/test_scene.h"
+#include "train/trainer.h"
+
+namespace rdvo::train {
+namespace {
+
+model::ModelConfig Tiny() { return model::ModelConfig::Preset("tiny"); }  // GroupNorm: per-sample, exact
+
+std::vector<TrainWindow> Windows(int n, uint64_t seed) {
+  testing::SceneOptions so;
+  so.height = Tiny().height;
+  so.width = Tiny().width;
+  so.frames = 3;
+  return testing::SceneWindows(so, n, seed);
+}
+
+TEST(TrainerMpi, GradientOf2RanksEquals1RankWith2Windows) {
+  Communicator comm;
+  ASSERT_EQ(comm.world(), 2);
+  ASSERT_EQ(Tiny().norm, model::NormType::kGroup);
+  const auto windows = Windows(2, 21);
+  LossOptions lo = TrainOptions::Preset("paper").loss;
+  lo.reprojection.multi_view = true;
+  // Distributed: each rank one window, one fused allreduce.
+  torch::manual_seed(3);
+  model::DepthNet depth(Tiny());
+  model::PoseNet pose(Tiny());
+  comm.BroadcastModule(*depth);
+  comm.BroadcastModule(*pose);
+  auto loss = TrainingLoss(depth, pose, MakeBatch({windows[comm.rank()]}), lo, Tiny().rotation);
+  loss.total.backward();
+  auto state = GradientSynchronizer::CollectState({depth.ptr().get(), pose.ptr().get()});
+  GradientSynchronizer sync(state.first, state.second, 1, comm);
+  const auto r = sync.Synchronize({loss.total.item<double>()}, false, false);
+  ASSERT_FALSE(r.skip);
+  std::vector<torch::Tensor> dist;
+  for (auto& p : state.first) dist.push_back(p.grad().reshape({-1}));
+  const auto g_dist = torch::cat(dist).to(torch::kDouble);
+
+  // Reference on every rank: one process, both windows in one batch.
+  torch::manual_seed(3);
+  model::DepthNet depth1(Tiny());
+  model::PoseNet pose1(Tiny());
+  auto loss1 = TrainingLoss(depth1, pose1, MakeBatch(windows), lo, Tiny().rotation);
+  loss1.total.backward();
+  std::vector<torch::Tensor> ref;
+  for (auto* m : {static_cast<torch::nn::Module*>(depth1.get()), static_cast<torch::nn::Module*>(pose1.get())})
+    for (auto& p : m->named_parameters(true))
+      if (p.value().requires_grad()) ref.push_back(p.value().grad().reshape({-1}));
+  const auto g_ref = torch::cat(ref).to(torch::kDouble);
+  ASSERT_EQ(g_ref.numel(), g_dist.numel());
+  const double rel = (g_dist - g_ref).norm().item<double>() / g_ref.norm().item<double>();
+  EXPECT_LT(rel, 1e-5) << "relative gradient difference " << rel;
+  EXPECT_GT(g_ref.norm().item<double>(), 0.0);
+  EXPECT_NEAR(r.scalars[0], loss1.total.item<double>(), 1e-5 * std::abs(loss1.total.item<double>()));
+}
+
+TEST(TrainerMpi, ParametersAndBuffersBitIdenticalAfterSteps) {
+  Communicator comm;
+  auto data = std::make_shared<VectorWindowSource>(Windows(4, 31));
+  for (const char* norm : {"group", "batch"}) {
+    auto cfg = Tiny();
+    cfg.norm = model::ParseNormType(norm);
+    if (cfg.norm == model::NormType::kBatch) {
+      cfg.height = 64;  // training BatchNorm needs more than one value per channel at the deepest level
+      cfg.width = 208;
+      testing::SceneOptions so;
+      so.height = 64;
+      so.width = 208;
+      so.frames = 2;
+      data = std::make_shared<VectorWindowSource>(testing::SceneWindows(so, 4, 31));
+    }
+    std::string out = comm.is_root() ? std::string(rdvo::testing::TempDir("rdvo-mpi").path()) : std::string();
+    comm.BroadcastString(out);
+    TrainOptions o = TrainOptions::Preset("paper");
+    o.max_steps = 2;
+    o.quiet = true;
+    o.lr = 1e-3;
+    o.seed = 100 + comm.rank();  // different local seeds: rank 0's broadcast must win
+    Trainer t(o, cfg, data, nullptr, comm, out);
+    const auto s = t.Run();
+    EXPECT_EQ(s.steps, 2);
+    auto mine = t.FlatState().contiguous();
+    auto root = mine.clone();
+    comm.Broadcast(root, 0);
+    EXPECT_TRUE(torch::equal(mine, root)) << norm << ": rank " << comm.rank() << " differs by "
+                                          << (mine - root).abs().max().item<double>();
+    comm.Barrier();
+    if (comm.is_root()) std::filesystem::remove_all(out);
+  }
+}
+
+}  // namespace
+}  // namespace rdvo::train
+
+int main(int argc, char** argv) {
+  torch::set_num_threads(1);
+  rdvo::train::MpiSession session(&argc, &argv, /*force_init=*/true);
+  ::testing::InitGoogleTest(&argc, argv);
+  int rank = 0;
+  MPI_Comm_rank(MPI_COMM_WORLD, &rank);
+  if (rank != 0) {
+    auto& listeners = ::testing::UnitTest::GetInstance()->listeners();
+    delete listeners.Release(listeners.default_result_printer());
+  }
+  const int rc = RUN_ALL_TESTS();
+  int any = rc;
+  MPI_Allreduce(MPI_IN_PLACE, &any, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
+  return any;
+}

@@ -1,0 +1,181 @@
+// The trainer as one process: presets, sampler sharding, checkpoint contents, exact resume, refused
+// config mismatch, signal checkpoints and skipped non-finite steps.
+#include "train/trainer.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <csignal>
+#include <filesystem>
+#include <fstream>
+#include <set>
+
+#include "model/checkpoint.h"
+#include "tests/test_util.h"
+#include "train/test_scene.h"
+
+namespace rdvo::train {
+namespace {
+namespace fs = std::filesystem;
+
+class TrainerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    torch::set_num_threads(1);
+    ClearStopRequest();
+  }
+  static model::ModelConfig Tiny() { return model::ModelConfig::Preset("tiny"); }
+  static std::shared_ptr<const WindowSource> Data(int n, uint64_t seed = 11, int frames = 3) {
+    testing::SceneOptions so;
+    so.frames = frames;
+    so.height = Tiny().height;
+    so.width = Tiny().width;
+    return std::make_shared<VectorWindowSource>(testing::SceneWindows(so, n, seed));
+  }
+  static TrainOptions Options(int64_t max_steps) {
+    TrainOptions o = TrainOptions::Preset("paper");
+    o.max_steps = max_steps;
+    o.consecutive_epochs = 1;  // the curriculum switches inside these short runs
+    o.quiet = true;
+    o.lr = 1e-3;
+    return o;
+  }
+};
+
+TEST_F(TrainerTest, PresetsMatchTheIssue) {
+  const auto p = TrainOptions::Preset("paper");
+  EXPECT_EQ(p.loss.reprojection.photometric, PhotometricKind::kL1);
+  EXPECT_DOUBLE_EQ(p.loss.weights.smoothness, 1.0);
+  EXPECT_DOUBLE_EQ(p.loss.weights.fb_consistency, 0.05);
+  EXPECT_DOUBLE_EQ(p.loss.weights.mask_reg, 0.05);
+  EXPECT_DOUBLE_EQ(p.loss.weights.depth_l1, 1.0);
+  EXPECT_DOUBLE_EQ(p.lr, 2e-4);
+  EXPECT_EQ(p.consecutive_epochs, 20);
+  EXPECT_EQ(p.epochs, 30);
+  const auto o = TrainOptions::Preset("official");
+  EXPECT_EQ(o.loss.reprojection.photometric, PhotometricKind::kSsim);
+  EXPECT_EQ(o.loss.reprojection.view_weights, geometry::ViewWeightScheme::kOfficial);
+  EXPECT_DOUBLE_EQ(o.loss.reprojection.self_weight, 0.1);
+  EXPECT_DOUBLE_EQ(o.loss.weights.depth_l1, 10.0);
+  EXPECT_DOUBLE_EQ(o.loss.weights.grad_similarity, 20.0);
+  EXPECT_EQ(o.loss.grad_similarity_spacings, (std::vector<int>{1, 2, 4, 8}));
+  EXPECT_DOUBLE_EQ(o.lr, 1e-4);
+  EXPECT_EQ(o.batch, 3);
+  const auto back = TrainOptions::FromJson(o.ToJson());
+  EXPECT_EQ(back.ToJson(), o.ToJson());
+  EXPECT_THROW(TrainOptions::Preset("fancy"), std::invalid_argument);
+  TrainOptions bad = p;
+  bad.batch = 0;
+  EXPECT_THROW(bad.Check(), std::invalid_argument);
+}
+
+TEST_F(TrainerTest, RankWindowsAreEqualDisjointAndDeterministic) {
+  const int64_t n = 7;
+  EXPECT_EQ(StepsPerEpoch(n, 2, 2), 2);
+  const auto r0 = RankWindows(n, 0, 2, 5, 0, true, 2), r1 = RankWindows(n, 1, 2, 5, 0, true, 2);
+  ASSERT_EQ(r0.size(), 4u);
+  ASSERT_EQ(r1.size(), 4u);
+  std::set<int64_t> all(r0.begin(), r0.end());
+  all.insert(r1.begin(), r1.end());
+  EXPECT_EQ(all.size(), 7u);  // 8 slots, 7 windows: one wraps around
+  EXPECT_EQ(RankWindows(n, 0, 2, 5, 0, true, 2), r0);
+  EXPECT_NE(RankWindows(n, 0, 2, 5, 1, true, 2), r0);
+  EXPECT_EQ(RankWindows(4, 1, 2, 5, 0, false, 1), (std::vector<int64_t>{1, 3}));
+}
+
+TEST_F(TrainerTest, CheckpointHoldsEverythingAndResumeIsBitIdentical) {
+  const auto data = Data(3);
+  rdvo::testing::TempDir a("rdvo-train-a"), b("rdvo-train-b");
+  Communicator comm;
+  // 4 steps straight (3 windows per epoch: crosses an epoch and the curriculum switch).
+  Trainer straight(Options(4), Tiny(), data, nullptr, comm, a.path().string());
+  const auto s = straight.Run();
+  EXPECT_EQ(s.steps, 4);
+  // 2 steps, checkpoint, a new trainer resumes from the out dir, 2 more.
+  {
+    Trainer first(Options(2), Tiny(), data, nullptr, comm, b.path().string());
+    const auto s1 = first.Run();
+    EXPECT_EQ(s1.steps, 2);
+    EXPECT_FALSE(torch::equal(first.FlatState(), straight.FlatState()));
+  }
+  const fs::path ck = b.path() / "ckpt-00000002";
+  for (const char* f : {"model.pt", "config.json", "optimizer.pt", "trainer_state.json"})
+    EXPECT_TRUE(fs::exists(ck / f)) << f;
+  std::ifstream latest(b.path() / "latest");
+  std::string name;
+  latest >> name;
+  EXPECT_EQ(name, "ckpt-00000002");
+  const auto state = nlohmann::json::parse(std::ifstream(ck / "trainer_state.json"));
+  EXPECT_EQ(state.at("global_step").get<int64_t>(), 2);
+  EXPECT_EQ(state.at("sampler").at("position").get<int64_t>(), 2);
+  EXPECT_EQ(state.at("sampler").at("dataset_size").get<int64_t>(), 3);
+  EXPECT_FALSE(state.at("rng").at("torch_cpu").get<std::string>().empty());
+  const auto config = nlohmann::json::parse(std::ifstream(ck / "config.json"));
+  EXPECT_TRUE(config.contains("model"));
+  EXPECT_EQ(config.at("train").at("preset").get<std::string>(), "paper");
+  int lines = 0;
+  std::ifstream metrics(b.path() / "metrics.jsonl");
+  for (std::string line; std::getline(metrics, line);) {
+    const auto j = nlohmann::json::parse(line);
+    EXPECT_TRUE(j.at("loss").contains("reprojection"));
+    ++lines;
+  }
+  EXPECT_EQ(lines, 2);
+
+  Trainer resumed(Options(4), Tiny(), data, nullptr, comm, b.path().string(), b.path().string());
+  EXPECT_EQ(resumed.global_step(), 2);
+  const auto s2 = resumed.Run();
+  EXPECT_EQ(s2.steps, 4);
+  EXPECT_EQ(s2.history.size(), 2u);
+  EXPECT_TRUE(torch::equal(resumed.FlatState(), straight.FlatState()))
+      << "max diff " << (resumed.FlatState() - straight.FlatState()).abs().max().item<double>();
+}
+
+TEST_F(TrainerTest, ResumeRefusesAMismatchedModelConfig) {
+  const auto data = Data(2);
+  rdvo::testing::TempDir dir("rdvo-train-cfg");
+  Communicator comm;
+  Trainer(Options(1), Tiny(), data, nullptr, comm, dir.path().string()).Run();
+  auto other = Tiny();
+  other.inv_depth_scale = 5.0;
+  try {
+    Trainer t(Options(2), other, data, nullptr, comm, dir.path().string(), dir.path().string());
+    FAIL() << "a mismatched config was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("--resume"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(Trainer(Options(2), Tiny(), data, nullptr, comm, dir.path().string(), (dir / "nothing").string()),
+               std::runtime_error);
+}
+
+TEST_F(TrainerTest, StopSignalCheckpointsAndExits) {
+  const auto data = Data(2);
+  rdvo::testing::TempDir dir("rdvo-train-sig");
+  Communicator comm;
+  InstallStopSignalHandlers();
+  Trainer t(Options(50), Tiny(), data, nullptr, comm, dir.path().string());
+  std::raise(SIGUSR1);
+  const auto s = t.Run();
+  ClearStopRequest();
+  EXPECT_TRUE(s.stopped_by_signal);
+  EXPECT_EQ(s.steps, 1);
+  EXPECT_TRUE(fs::exists(dir.path() / "ckpt-00000001" / "trainer_state.json"));
+}
+
+TEST_F(TrainerTest, NonFiniteLossSkipsTheStep) {
+  auto windows = testing::SceneWindows(testing::SceneOptions{}, 1, 3);
+  windows[0].images[1][0][5][5] = std::nanf("");
+  auto data = std::make_shared<VectorWindowSource>(windows);
+  rdvo::testing::TempDir dir("rdvo-train-nan");
+  Communicator comm;
+  Trainer t(Options(2), Tiny(), data, nullptr, comm, dir.path().string());
+  const auto before = t.FlatState();
+  const auto log = t.Step();
+  EXPECT_TRUE(log.skipped);
+  EXPECT_TRUE(torch::equal(t.FlatState(), before));
+  const auto s = t.Run();
+  EXPECT_EQ(s.skipped_steps, 2);
+}
+
+}  // namespace
+}  // namespace rdvo::train
