@@ -1,0 +1,41 @@
+// Model checkpoints: a DIRECTORY holding
+//   model.pt    - torch::save (serialize::OutputArchive) of a module with children "depth" and "pose",
+//                 i.e. the optimizer-free parameters + buffers named depth.* and pose.*;
+//   config.json - {"model": ModelConfig::ToJson(), ...}; other components may add top-level keys, which
+//                 SaveModel preserves.
+// Training adds optimizer.pt and trainer_state.json in the same directory. Every file is written to a
+// temporary name in the directory and renamed into place.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <string>
+
+#include "model/config.h"
+#include "model/depth_net.h"
+#include "model/pose_net.h"
+
+namespace rdvo::model {
+
+void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet& depth, const PoseNet& pose);
+
+struct LoadedModel {
+  ModelConfig config;
+  DepthNet depth{nullptr};
+  PoseNet pose{nullptr};
+};
+// Builds the nets from dir/config.json and loads dir/model.pt; throws std::runtime_error naming the file
+// and the cause (missing file, bad JSON, missing or mis-shaped tensor). The nets are returned in eval mode.
+LoadedModel LoadModel(const std::string& dir);
+
+// Reads only dir/config.json's "model" entry.
+ModelConfig LoadModelConfig(const std::string& dir);
+
+// Throws std::runtime_error listing the differing fields, prefixed with `where`.
+void CheckConfigMatches(const ModelConfig& expected, const ModelConfig& found, const std::string& where);
+
+// Atomic file helpers (temp file in the same directory + rename).
+void WriteFileAtomic(const std::string& path, const std::string& bytes);
+void WriteJsonAtomic(const std::string& path, const nlohmann::json& j);
+
+}  // namespace rdvo::model

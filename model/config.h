@@ -1,0 +1,79 @@
+// ModelConfig: the architecture hyper-parameters of DepthNet + PoseNet, with named presets.
+//
+// Presets (see README "Model"):
+//  - "paper":    Tables 1 and 2 of Wang, Pizer & Frahm (CVPR 2019) at 128x416, BatchNorm.
+//  - "official": the released TensorFlow code's differences: the pose net's stride-2 convolutions have
+//                kernels 7,5,3,3,3,3,3 and widths 16,32,64,128,256,256,256 while its ConvLSTMs have
+//                hidden widths 16,64,128,256,256,256,512 (each ConvLSTM widens its input); depth net as in
+//                the paper. BatchNorm.
+//  - "small":    paper topology, width_mult 0.5, 64x208, GroupNorm.
+//  - "tiny":     paper topology, width_mult 0.25, 32x104, GroupNorm.
+// Width multiplier and input size are free parameters: every channel count c becomes
+// max(1, round(c * width_mult)); any H, W >= 1 works (stride-2 convs round up, the decoder crops).
+//
+// Normalisation (`norm`): "batch" | "group" | "none". At 32x104 the deepest level is 1x1, where
+// training-mode BatchNorm with batch 1 sees one value per channel and is undefined (LibTorch throws);
+// GroupNorm normalises each sample on its own, so it works for any batch (including inference batch 1),
+// behaves identically in train and eval mode and is deterministic. The reduced presets therefore use
+// GroupNorm; the paper presets keep BatchNorm (training runs the forward and reversed sequence as one
+// batch of 2B >= 2; eval mode uses running statistics).
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <string>
+#include <vector>
+
+#include "geometry/se3.h"
+
+namespace rdvo::model {
+
+enum class NormType { kBatch, kGroup, kNone };
+NormType ParseNormType(const std::string& name);  // "batch" | "group" | "none"
+std::string ToString(NormType norm);
+
+struct ModelConfig {
+  std::string name = "paper";
+  int height = 128;  // network input size (images are resized to this by the pipeline)
+  int width = 416;
+  double width_mult = 1.0;  // multiplies every channel count below
+  geometry::RotationParam rotation = geometry::RotationParam::kEuler;
+
+  NormType norm = NormType::kBatch;
+  int norm_groups = 8;         // GroupNorm groups (reduced to gcd(groups, channels) per layer)
+  double bn_momentum = 0.01;   // torch convention (TF decay 0.99 in the released code)
+  double norm_eps = 1e-3;      // TF slim's batch_norm epsilon
+  double leaky_slope = 0.2;    // DepthNet LeakyReLU slope (TF default); PoseNet uses ReLU
+  int lstm_kernel = 3;         // ConvLSTM kernel size (both nets)
+  double forget_bias = 1.0;    // initial forget-gate bias
+
+  // DepthNet (Table 1).
+  std::vector<int> depth_enc_channels = {32, 64, 128, 256, 256, 256, 512};
+  std::vector<int> depth_dec_channels = {256, 128, 128, 128, 64, 32};
+  int depth_out_channels = 16;       // last deconv before the 1-channel output conv
+  double inv_depth_scale = 10.0;     // a in xi = a * sigmoid + b
+  double inv_depth_min = 0.01;       // b
+
+  // PoseNet (Table 2): stride-2 conv widths / kernels, then a ConvLSTM of the given hidden width.
+  std::vector<int> pose_conv_channels = {32, 64, 128, 256, 256, 256, 512};
+  std::vector<int> pose_lstm_channels = {32, 64, 128, 256, 256, 256, 512};
+  std::vector<int> pose_kernels = {3, 3, 3, 3, 3, 3, 3};
+  double pose_scale = 0.01;  // pose vector = 0.01 * spatial mean of the 1x1 conv
+
+  // Channel count after the width multiplier.
+  int Scaled(int channels) const;
+  // Throws std::invalid_argument naming the bad field.
+  void Check() const;
+
+  nlohmann::json ToJson() const;
+  // Missing keys keep the default (paper) values; unknown keys are rejected; the result is Check()ed.
+  static ModelConfig FromJson(const nlohmann::json& j);
+  // "paper" | "official" | "small" | "tiny"; throws std::invalid_argument listing the names otherwise.
+  static ModelConfig Preset(const std::string& name);
+  static std::vector<std::string> PresetNames();
+};
+
+bool operator==(const ModelConfig& a, const ModelConfig& b);
+inline bool operator!=(const ModelConfig& a, const ModelConfig& b) { return !(a == b); }
+
+}  // namespace rdvo::model

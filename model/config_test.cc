@@ -1,0 +1,72 @@
+#include "model/config.h"
+
+#include <gtest/gtest.h>
+
+namespace rdvo::model {
+namespace {
+
+TEST(ModelConfigTest, PresetsAreValidAndDiffer) {
+  for (const auto& name : ModelConfig::PresetNames()) {
+    const ModelConfig c = ModelConfig::Preset(name);
+    EXPECT_NO_THROW(c.Check()) << name;
+    EXPECT_EQ(c.name, name);
+  }
+  const auto paper = ModelConfig::Preset("paper");
+  const auto official = ModelConfig::Preset("official");
+  const auto small = ModelConfig::Preset("small");
+  const auto tiny = ModelConfig::Preset("tiny");
+  EXPECT_EQ(paper.height, 128);
+  EXPECT_EQ(paper.width, 416);
+  EXPECT_EQ(paper.norm, NormType::kBatch);
+  EXPECT_EQ(official.pose_kernels[0], 7);
+  EXPECT_EQ(official.pose_kernels[1], 5);
+  EXPECT_EQ(official.pose_lstm_channels[1], 64);
+  EXPECT_EQ(small.height, 64);
+  EXPECT_EQ(small.Scaled(512), 256);
+  EXPECT_EQ(tiny.width, 104);
+  EXPECT_EQ(tiny.Scaled(32), 8);
+  EXPECT_EQ(tiny.norm, NormType::kGroup);
+  EXPECT_THROW(ModelConfig::Preset("huge"), std::invalid_argument);
+}
+
+TEST(ModelConfigTest, JsonRoundTrip) {
+  ModelConfig c = ModelConfig::Preset("official");
+  c.width_mult = 0.125;
+  c.height = 120;
+  c.width = 400;
+  c.rotation = geometry::RotationParam::kAxisAngle;
+  c.norm = NormType::kNone;
+  const ModelConfig back = ModelConfig::FromJson(nlohmann::json::parse(c.ToJson().dump()));
+  EXPECT_TRUE(back == c);
+  EXPECT_EQ(back.height, 120);
+  EXPECT_EQ(back.rotation, geometry::RotationParam::kAxisAngle);
+  EXPECT_EQ(back.norm, NormType::kNone);
+  EXPECT_DOUBLE_EQ(back.width_mult, 0.125);
+}
+
+TEST(ModelConfigTest, CheckRejectsBadValues) {
+  ModelConfig c;
+  c.width_mult = 0;
+  EXPECT_THROW(c.Check(), std::invalid_argument);
+  c = ModelConfig();
+  c.depth_enc_channels.pop_back();
+  EXPECT_THROW(c.Check(), std::invalid_argument);
+  c = ModelConfig();
+  c.pose_kernels[0] = 4;
+  EXPECT_THROW(c.Check(), std::invalid_argument);
+  c = ModelConfig();
+  c.height = 0;
+  EXPECT_THROW(c.Check(), std::invalid_argument);
+  nlohmann::json j = ModelConfig().ToJson();
+  j["bogus"] = 1;
+  EXPECT_THROW(ModelConfig::FromJson(j), std::invalid_argument);
+  j = ModelConfig().ToJson();
+  j["norm"] = "layer";
+  EXPECT_THROW(ModelConfig::FromJson(j), std::invalid_argument);
+  j = ModelConfig().ToJson();
+  j["height"] = "tall";
+  EXPECT_THROW(ModelConfig::FromJson(j), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace rdvo::model

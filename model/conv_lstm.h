@@ -1,0 +1,65 @@
+// Convolutional LSTM cell (Shi et al. 2015) as used by both rdvo nets.
+//
+// One convolution over cat([x, h]) produces 4*hidden channels laid out as gates [i, f, o, g]; the three
+// sigmoid gates are contiguous so one sigmoid covers 3*hidden channels and one tanh the last hidden:
+//   c' = f * c + i * g,   h' = o * tanh(c').
+// The forget-gate bias is initialised to +1 (forget_bias), as in the released code.
+// A missing state means zeros of the right shape (the first frame of a sequence); the zero state is
+// materialised so that "no state" and "explicit zero state" are bit-identical.
+#pragma once
+
+#include <c10/util/Optional.h>
+#include <torch/arg.h>
+#include <torch/nn/module.h>
+#include <torch/nn/modules/conv.h>
+#include <torch/nn/pimpl.h>
+#include <torch/types.h>
+
+#include <utility>
+#include <vector>
+
+namespace rdvo::model {
+
+struct ConvLSTMState {
+  torch::Tensor h;  // [B, hidden, H, W]
+  torch::Tensor c;  // [B, hidden, H, W]
+};
+
+// The recurrent state of a whole net: one ConvLSTMState per level (empty = all zeros).
+struct RecurrentState {
+  std::vector<ConvLSTMState> levels;
+  bool empty() const { return levels.empty(); }
+  // Same values, cut from the autograd graph (truncated backprop / streaming inference).
+  RecurrentState Detached() const;
+  // Rows [begin, begin + length) of the batch dimension.
+  RecurrentState Slice(int64_t begin, int64_t length) const;
+};
+
+struct ConvLSTMCellOptions {
+  ConvLSTMCellOptions(int64_t in_channels, int64_t hidden_channels, int64_t kernel)
+      : in_channels_(in_channels), hidden_channels_(hidden_channels), kernel_(kernel) {}
+  TORCH_ARG(int64_t, in_channels);
+  TORCH_ARG(int64_t, hidden_channels);
+  TORCH_ARG(int64_t, kernel);  // odd ("same" padding)
+  TORCH_ARG(double, forget_bias) = 1.0;
+
+ public:
+  void Check() const;
+};
+
+class ConvLSTMCellImpl : public torch::nn::Module {
+ public:
+  explicit ConvLSTMCellImpl(const ConvLSTMCellOptions& options);
+  // x [B, in, H, W] -> (h' [B, hidden, H, W], state {h', c'}).
+  std::pair<torch::Tensor, ConvLSTMState> forward(const torch::Tensor& x,
+                                                  const c10::optional<ConvLSTMState>& state = c10::nullopt);
+  const ConvLSTMCellOptions& options() const { return options_; }
+  torch::nn::Conv2d& conv() { return conv_; }
+
+ private:
+  ConvLSTMCellOptions options_;
+  torch::nn::Conv2d conv_{nullptr};
+};
+TORCH_MODULE(ConvLSTMCell);
+
+}  // namespace rdvo::model

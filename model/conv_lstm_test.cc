@@ -1,0 +1,64 @@
+#include "model/conv_lstm.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+namespace rdvo::model {
+namespace {
+
+class ConvLSTMTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    torch::set_num_threads(1);
+    torch::manual_seed(0);
+  }
+};
+
+TEST_F(ConvLSTMTest, ForgetBiasIsOneAndOtherBiasesZero) {
+  ConvLSTMCell cell(ConvLSTMCellOptions(3, 5, 3));
+  const auto b = cell->conv()->bias;
+  ASSERT_EQ(b.size(0), 20);
+  EXPECT_EQ(b.narrow(0, 5, 5).eq(1.0).all().item<bool>(), true);
+  EXPECT_DOUBLE_EQ(b.narrow(0, 0, 5).abs().sum().item<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(b.narrow(0, 10, 10).abs().sum().item<double>(), 0.0);
+  EXPECT_EQ(cell->conv()->weight.sizes(), (std::vector<int64_t>{20, 8, 3, 3}));
+}
+
+// The cell must equal the textbook equations with gates [i, f, o, g] computed by separate ops.
+TEST_F(ConvLSTMTest, MatchesReferenceEquations) {
+  ConvLSTMCell cell(ConvLSTMCellOptions(2, 4, 3));
+  const auto x = torch::randn({2, 2, 5, 6});
+  const ConvLSTMState s0{torch::randn({2, 4, 5, 6}), torch::randn({2, 4, 5, 6})};
+  auto [h, s1] = cell->forward(x, s0);
+  const auto gates = torch::conv2d(torch::cat({x, s0.h}, 1), cell->conv()->weight, cell->conv()->bias, 1, 1);
+  const auto chunks = gates.chunk(4, 1);
+  const auto i = torch::sigmoid(chunks[0]), f = torch::sigmoid(chunks[1]), o = torch::sigmoid(chunks[2]);
+  const auto g = torch::tanh(chunks[3]);
+  const auto c_ref = f * s0.c + i * g;
+  const auto h_ref = o * torch::tanh(c_ref);
+  EXPECT_LT((s1.c - c_ref).abs().max().item<double>(), 1e-6);
+  EXPECT_LT((h - h_ref).abs().max().item<double>(), 1e-6);
+  EXPECT_TRUE(torch::equal(h, s1.h));
+}
+
+TEST_F(ConvLSTMTest, ZeroStateEqualsNoState) {
+  ConvLSTMCell cell(ConvLSTMCellOptions(3, 4, 3));
+  const auto x = torch::randn({1, 3, 4, 4});
+  auto [h_none, s_none] = cell->forward(x);
+  auto [h_zero, s_zero] = cell->forward(x, ConvLSTMState{torch::zeros({1, 4, 4, 4}), torch::zeros({1, 4, 4, 4})});
+  EXPECT_TRUE(torch::equal(h_none, h_zero));
+  EXPECT_TRUE(torch::equal(s_none.c, s_zero.c));
+  EXPECT_GT(s_none.c.abs().sum().item<double>(), 0.0);
+}
+
+TEST_F(ConvLSTMTest, RejectsMismatchedState) {
+  ConvLSTMCell cell(ConvLSTMCellOptions(3, 4, 3));
+  const auto x = torch::randn({1, 3, 4, 4});
+  EXPECT_THROW(cell->forward(x, ConvLSTMState{torch::zeros({1, 5, 4, 4}), torch::zeros({1, 5, 4, 4})}),
+               c10::Error);
+  EXPECT_THROW(cell->forward(torch::randn({1, 2, 4, 4})), c10::Error);
+  EXPECT_THROW(ConvLSTMCell(ConvLSTMCellOptions(3, 4, 2)), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace rdvo::model

@@ -1,0 +1,194 @@
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <chrono>
+
+#include "model/config.h"
+#include "model/depth_net.h"
+#include "model/pose_net.h"
+#include "model/sequence.h"
+#include "model/summary.h"
+
+namespace rdvo::model {
+namespace {
+
+class NetsTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    torch::set_num_threads(1);
+    torch::manual_seed(0);
+  }
+};
+
+ModelConfig Sized(const std::string& preset, int h, int w) {
+  ModelConfig c = ModelConfig::Preset(preset);
+  c.height = h;
+  c.width = w;
+  // Narrow the big presets so the test stays fast; the topology is unchanged.
+  if (preset == "paper" || preset == "official") c.width_mult = 0.125;
+  return c;
+}
+
+void ExpectValidOutputs(const ModelConfig& c, const SequenceOutput& out, int64_t B, int64_t T) {
+  ASSERT_EQ(out.inv_depth.sizes(), (std::vector<int64_t>{B, T, 1, c.height, c.width})) << c.name;
+  ASSERT_EQ(out.pose_vec.sizes(), (std::vector<int64_t>{B, T, 6})) << c.name;
+  EXPECT_GT(out.inv_depth.min().item<double>(), c.inv_depth_min) << c.name;
+  EXPECT_LT(out.inv_depth.max().item<double>(), c.inv_depth_scale + c.inv_depth_min) << c.name;
+  EXPECT_TRUE(torch::isfinite(out.pose_vec).all().item<bool>()) << c.name;
+  EXPECT_DOUBLE_EQ(out.pose_vec.select(1, 0).abs().sum().item<double>(), 0.0) << "first pose = identity";
+  if (T > 1) EXPECT_GT(out.pose_vec.select(1, 1).abs().sum().item<double>(), 0.0) << c.name;
+}
+
+TEST_F(NetsTest, ShapesForEveryConfigAndSize) {
+  const std::vector<std::pair<int, int>> sizes = {{128, 416}, {64, 208}, {32, 104}, {120, 400}, {37, 101}};
+  for (const auto& preset : ModelConfig::PresetNames()) {
+    for (const auto& [h, w] : sizes) {
+      const ModelConfig c = Sized(preset, h, w);
+      DepthNet depth(c);
+      PoseNet pose(c);
+      depth->eval();
+      pose->eval();
+      torch::NoGradGuard no_grad;
+      const auto images = torch::rand({2, 2, 3, h, w});
+      SCOPED_TRACE(preset + " " + std::to_string(h) + "x" + std::to_string(w));
+      ExpectValidOutputs(c, RunSequence(depth, pose, images), 2, 2);
+    }
+  }
+}
+
+TEST_F(NetsTest, TrainModeShapesAndBatchNormAtOneByOne) {
+  // Training-mode forward with the preset norms at the preset sizes (B = 1 -> batch 2 fw+bw).
+  for (const auto& preset : {"small", "tiny"}) {
+    const ModelConfig c = ModelConfig::Preset(preset);
+    DepthNet depth(c);
+    PoseNet pose(c);
+    const auto out = RunForwardBackward(depth, pose, torch::rand({1, 2, 3, c.height, c.width}));
+    ExpectValidOutputs(c, out.forward, 1, 2);
+    ExpectValidOutputs(c, out.backward, 1, 2);
+  }
+  // Why tiny uses GroupNorm: train-mode BatchNorm with batch 1 at the 1x1 deepest level throws.
+  ModelConfig bn = ModelConfig::Preset("tiny");
+  bn.norm = NormType::kBatch;
+  DepthNet depth(bn);
+  EXPECT_THROW(depth->forward(torch::rand({1, 3, 32, 104})), c10::Error);
+  // ...while batch 2 (forward + reversed sequence) works.
+  EXPECT_EQ(depth->forward(torch::rand({2, 3, 32, 104})).first.size(0), 2);
+}
+
+TEST_F(NetsTest, StateIsRealRecurrence) {
+  const ModelConfig c = ModelConfig::Preset("tiny");
+  DepthNet depth(c);
+  PoseNet pose(c);
+  depth->eval();
+  pose->eval();
+  torch::NoGradGuard no_grad;
+  const auto f0 = torch::rand({1, 3, c.height, c.width});
+  const auto f1 = torch::rand({1, 3, c.height, c.width});
+  auto [xi0, ds0] = depth->forward(f0);
+  auto [p0, ps0] = pose->forward(f0, xi0);
+  ASSERT_EQ(ds0.levels.size(), 7u);
+  ASSERT_EQ(ps0.levels.size(), 7u);
+  for (int l = 0; l < 7; ++l) {
+    EXPECT_GT(ds0.levels[l].h.abs().sum().item<double>(), 0.0) << "depth level " << l;
+    EXPECT_GT(ds0.levels[l].c.abs().sum().item<double>(), 0.0) << "depth level " << l;
+    EXPECT_GT(ps0.levels[l].h.abs().sum().item<double>(), 0.0) << "pose level " << l;
+  }
+  // Feeding the state changes the outputs.
+  auto [xi1_state, ds1] = depth->forward(f1, ds0);
+  auto [xi1_fresh, ds1_fresh] = depth->forward(f1);
+  EXPECT_GT((xi1_state - xi1_fresh).abs().max().item<double>(), 1e-6);
+  auto [p1_state, ps1] = pose->forward(f1, xi1_state, ps0);
+  auto [p1_fresh, ps1_fresh] = pose->forward(f1, xi1_state);
+  EXPECT_GT((p1_state - p1_fresh).abs().max().item<double>(), 1e-9);
+  // An explicit zero state is the same as no state, bit for bit.
+  RecurrentState zeros_d, zeros_p;
+  for (const auto& s : ds0.levels) zeros_d.levels.push_back({torch::zeros_like(s.h), torch::zeros_like(s.c)});
+  for (const auto& s : ps0.levels) zeros_p.levels.push_back({torch::zeros_like(s.h), torch::zeros_like(s.c)});
+  EXPECT_TRUE(torch::equal(depth->forward(f1, zeros_d).first, xi1_fresh));
+  EXPECT_TRUE(torch::equal(pose->forward(f1, xi1_state, zeros_p).first, p1_fresh));
+  // Wrong state shapes are rejected.
+  EXPECT_THROW(depth->forward(torch::rand({2, 3, c.height, c.width}), ds0), c10::Error);
+}
+
+TEST_F(NetsTest, SequenceEqualsFrameByFrame) {
+  for (const auto& preset : {"tiny", "paper"}) {
+    ModelConfig c = Sized(preset, 32, 104);
+    DepthNet depth(c);
+    PoseNet pose(c);
+    depth->eval();
+    pose->eval();
+    torch::NoGradGuard no_grad;
+    const auto images = torch::rand({2, 10, 3, c.height, c.width});
+    const SequenceOutput seq = RunSequence(depth, pose, images);
+    DepthState ds;
+    PoseState ps;
+    for (int t = 0; t < 10; ++t) {
+      const auto frame = images.select(1, t);
+      auto [xi, ds_next] = depth->forward(frame, ds);
+      auto [p, ps_next] = pose->forward(frame, xi, ps);
+      ds = ds_next;
+      ps = ps_next;
+      EXPECT_TRUE(torch::equal(seq.inv_depth.select(1, t), xi)) << preset << " frame " << t;
+      if (t > 0) EXPECT_TRUE(torch::equal(seq.pose_vec.select(1, t), p)) << preset << " frame " << t;
+    }
+    // The streaming runner matches too, and Reset() starts over.
+    SequenceRunner runner(depth, pose);
+    for (int t = 0; t < 10; ++t) {
+      const auto out = runner.Step(images.select(1, t));
+      EXPECT_TRUE(torch::equal(out.inv_depth, seq.inv_depth.select(1, t)));
+      EXPECT_TRUE(torch::equal(out.pose_vec, seq.pose_vec.select(1, t)));
+    }
+    EXPECT_EQ(runner.frames_seen(), 10);
+    runner.Reset();
+    EXPECT_TRUE(torch::equal(runner.Step(images.select(1, 0)).inv_depth, seq.inv_depth.select(1, 0)));
+  }
+}
+
+TEST_F(NetsTest, ForwardBackwardHalvesMatchSeparateRuns) {
+  const ModelConfig c = ModelConfig::Preset("tiny");
+  DepthNet depth(c);
+  PoseNet pose(c);
+  depth->eval();
+  pose->eval();
+  torch::NoGradGuard no_grad;
+  const auto images = torch::rand({2, 4, 3, c.height, c.width});
+  const auto fb = RunForwardBackward(depth, pose, images);
+  const auto fw = RunSequence(depth, pose, images);
+  const auto bw = RunSequence(depth, pose, images.flip({1}));
+  EXPECT_LT((fb.forward.inv_depth - fw.inv_depth).abs().max().item<double>(), 1e-5);
+  EXPECT_LT((fb.forward.pose_vec - fw.pose_vec).abs().max().item<double>(), 1e-7);
+  EXPECT_LT((fb.backward.inv_depth - bw.inv_depth).abs().max().item<double>(), 1e-5);
+  EXPECT_LT((fb.backward.pose_vec - bw.pose_vec).abs().max().item<double>(), 1e-7);
+  // The backward half really is the reversed sequence: it differs from the forward half.
+  EXPECT_GT((fb.backward.inv_depth.select(1, 0) - fb.forward.inv_depth.select(1, 0)).abs().max().item<double>(),
+            1e-6);
+}
+
+TEST_F(NetsTest, ParameterCounts) {
+  const ParameterCounts paper = CountModelParameters(ModelConfig::Preset("paper"));
+  // Independent estimate in the issue: DepthNet ~41.7 M, PoseNet ~37.3 M (conv biases before norms and
+  // BatchNorm affine parameters account for small differences).
+  EXPECT_NEAR(paper.depth / 1e6, 41.7, 0.2);
+  EXPECT_NEAR(paper.pose / 1e6, 37.3, 0.2);
+  const ParameterCounts tiny = CountModelParameters(ModelConfig::Preset("tiny"));
+  EXPECT_LT(tiny.depth, paper.depth / 10);
+  EXPECT_GT(tiny.depth, paper.depth / 20);
+  std::printf("%s\n", ParameterSummary(ModelConfig::Preset("paper")).c_str());
+}
+
+TEST_F(NetsTest, PaperFullSizeForward) {
+  const ModelConfig c = ModelConfig::Preset("paper");
+  DepthNet depth(c);
+  PoseNet pose(c);
+  depth->eval();
+  pose->eval();
+  torch::NoGradGuard no_grad;
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto out = RunSequence(depth, pose, torch::rand({1, 2, 3, 128, 416}));
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ExpectValidOutputs(c, out, 1, 2);
+  std::printf("paper 128x416, 2 frames, 1 thread: %.2f s\n", s);
+}
+
+}  // namespace
+}  // namespace rdvo::model

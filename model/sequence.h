@@ -1,0 +1,61 @@
+// Running DepthNet + PoseNet over sequences, carrying both nets' ConvLSTM states frame by frame.
+//
+// At every frame t: xi_t, depth_state = DepthNet(I_t, depth_state);
+//                   p_t, pose_state = PoseNet(I_t, xi_t, pose_state).
+// The first frame's pose is defined as identity (pose_vec row 0 = zeros): frame 0 has no previous view.
+// Frame 0 still updates the pose net's state, which is how the net sees the previous frame at t = 1.
+#pragma once
+
+#include <torch/types.h>
+
+#include <cstdint>
+
+#include "model/depth_net.h"
+#include "model/pose_net.h"
+
+namespace rdvo::model {
+
+struct SequenceOutput {
+  torch::Tensor inv_depth;  // [B,T,1,H,W]
+  torch::Tensor pose_vec;   // [B,T,6], row t = P_{t->t-1} as [t, r]; row 0 is zeros = identity
+};
+
+// images [B,T,3,H,W] in [0,1], any B >= 1 and T >= 1.
+SequenceOutput RunSequence(DepthNet& depth, PoseNet& pose, const torch::Tensor& images);
+
+struct ForwardBackwardOutput {
+  SequenceOutput forward;   // the sequence in time order
+  // The reversed sequence S_bw: index k is original frame T-1-k; pose row k is P_{k->k-1} in the
+  // reversed order (i.e. maps original frame T-1-k into original frame T-k); row 0 is identity.
+  SequenceOutput backward;
+};
+
+// Runs images and flip(images, T) as one batch of 2B through the shared weights and splits the halves.
+ForwardBackwardOutput RunForwardBackward(DepthNet& depth, PoseNet& pose, const torch::Tensor& images);
+
+// Streaming inference: keeps both nets' states across calls.
+class SequenceRunner {
+ public:
+  SequenceRunner(DepthNet depth, PoseNet pose) : depth_(std::move(depth)), pose_(std::move(pose)) {}
+  struct StepOutput {
+    torch::Tensor inv_depth;  // [B,1,H,W]
+    torch::Tensor pose_vec;   // [B,6], P_{t->t-1}; zeros (identity) at the first frame after Reset()
+  };
+  // frame [B,3,H,W]; B, H, W must stay fixed until Reset().
+  StepOutput Step(const torch::Tensor& frame);
+  void Reset();
+  int64_t frames_seen() const { return frames_seen_; }
+  // Detach the carried states from autograd (call between truncated-BPTT chunks).
+  void DetachState();
+  const DepthState& depth_state() const { return depth_state_; }
+  const PoseState& pose_state() const { return pose_state_; }
+
+ private:
+  DepthNet depth_;
+  PoseNet pose_;
+  DepthState depth_state_;
+  PoseState pose_state_;
+  int64_t frames_seen_ = 0;
+};
+
+}  // namespace rdvo::model
