@@ -1,0 +1,390 @@
+// The preprocessing job (see preprocess.h).
+#include "preprocess/preprocess.h"
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <deque>
+#include <filesystem>
+#include <future>
+#include <map>
+#include <regex>
+#include <set>
+#include <stdexcept>
+#include <unistd.h>
+
+#include "geometry/camera.h"
+#include "preprocess/keyframes.h"
+
+namespace rdvo::preprocess {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+double Seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
+
+std::string FormatEta(double s) {
+  if (!std::isfinite(s) || s < 0) return "?";
+  char buf[32];
+  const int t = static_cast<int>(s + 0.5);
+  if (t >= 3600)
+    std::snprintf(buf, sizeof(buf), "%dh%02dm", t / 3600, (t / 60) % 60);
+  else
+    std::snprintf(buf, sizeof(buf), "%dm%02ds", t / 60, t % 60);
+  return buf;
+}
+
+}  // namespace
+
+void PreprocessOptions::Check() const {
+  const int sources = !kitti_raw.empty() + !kitti_odom.empty() + !folder.images.empty();
+  if (sources != 1)
+    throw std::invalid_argument("give exactly one source: --kitti-raw ROOT, --kitti-odom ROOT or --images DIR --calib FILE");
+  if (!folder.images.empty() && folder.calib.empty()) throw std::invalid_argument("--images needs --calib FILE");
+  if (out_dir.empty()) throw std::invalid_argument("--out DIR is required");
+  if (!(min_baseline >= 0)) throw std::invalid_argument("--min-baseline must be >= 0");
+  if (seq_len < 1) throw std::invalid_argument("--seq-len must be >= 1");
+  if (stride < 1) throw std::invalid_argument("--stride must be >= 1");
+  if (height < 1 || width < 1) throw std::invalid_argument("--height and --width must be >= 1");
+  if (compression_level < 0 || compression_level > 9) throw std::invalid_argument("--compression must be in 0..9");
+  if (!(shard_size_mb > 0)) throw std::invalid_argument("--shard-size-mb must be > 0");
+  if (jobs < 1) throw std::invalid_argument("--jobs must be >= 1");
+  if (task_count < 1 || task_index < 0 || task_index >= task_count)
+    throw std::invalid_argument("need 0 <= --task-index < --task-count (got " + std::to_string(task_index) + " of " +
+                                std::to_string(task_count) + ")");
+  if (!folder.images.empty() && folder.poses.empty()) {
+    if (min_baseline_explicit)
+      throw std::invalid_argument("--min-baseline needs camera poses (--poses FILE); without poses use --min-flow-px P "
+                                  "(median optical flow in pixels at output resolution, 0 keeps every frame)");
+    if (min_flow_px < 0)
+      throw std::invalid_argument("no --poses given: the 0.3 m keyframe rule is impossible; pass --min-flow-px P "
+                                  "(median optical flow in pixels, 0 keeps every frame)");
+  }
+  for (int c : raw_cameras)
+    if (c != 2 && c != 3) throw std::invalid_argument("KITTI raw --camera must be 02, 03 or both");
+}
+
+nlohmann::json PreprocessOptions::ConfigJson() const {
+  nlohmann::json j;
+  if (!kitti_raw.empty()) {
+    j["source"] = "kitti-raw";
+    j["drives"] = drives;
+    j["cameras"] = raw_cameras;
+    j["depth_source"] = depth_source;
+  } else if (!kitti_odom.empty()) {
+    j["source"] = "kitti-odom";
+    j["sequences"] = sequences;
+    j["cameras"] = odom_cameras;
+  } else {
+    j["source"] = "folder";
+    j["calib_row"] = folder.calib_row;
+    j["pose_format"] = folder.pose_format;
+    j["has_depth_dir"] = !folder.depth.empty();
+    j["has_poses"] = !folder.poses.empty();
+    j["name"] = folder.name;
+  }
+  j["min_baseline"] = min_baseline;
+  j["min_flow_px"] = min_flow_px;
+  j["seq_len"] = seq_len;
+  j["stride"] = stride;
+  j["height"] = height;
+  j["width"] = width;
+  j["compression_level"] = compression_level;
+  j["shuffle"] = shuffle;
+  j["shard_size_mb"] = shard_size_mb;
+  j["shard_format_version"] = kShardFormatVersion;
+  j["image_resize"] = "INTER_AREA";
+  j["image_channels"] = "RGB (grayscale replicated)";
+  j["depth_storage"] = "uint16 metres*256, 0 = none";
+  return j;
+}
+
+std::vector<DriveSource> ListSources(const PreprocessOptions& options) {
+  if (!options.kitti_raw.empty()) {
+    KittiRawReaderOptions o;
+    o.root = options.kitti_raw;
+    o.drives = options.drives;
+    o.cameras = options.raw_cameras;
+    o.depth = options.depth_source;
+    return ListKittiRaw(o);
+  }
+  if (!options.kitti_odom.empty()) {
+    KittiOdomReaderOptions o;
+    o.root = options.kitti_odom;
+    o.sequences = options.sequences;
+    o.cameras = options.odom_cameras;
+    return ListKittiOdom(o);
+  }
+  return {ReadFolder(options.folder)};
+}
+
+cv::Mat ResizeImage(const cv::Mat& rgb, int width, int height) {
+  if (rgb.cols == width && rgb.rows == height) return rgb.clone();
+  cv::Mat out;
+  cv::resize(rgb, out, cv::Size(width, height), 0, 0, cv::INTER_AREA);
+  return out;
+}
+
+ProcessedDrive ProcessDrive(const DriveSource& drive, const PreprocessOptions& options) {
+  ProcessedDrive out;
+  out.source_frames = static_cast<int64_t>(drive.frames.size());
+  const int W = options.width, H = options.height;
+  std::vector<int> kept;
+  if (drive.has_poses) {
+    std::vector<Eigen::Vector3d> centres;
+    for (const auto& f : drive.frames) centres.push_back(f.T_world_cam.block<3, 1>(0, 3));
+    kept = SelectKeyframesByBaseline(centres, options.min_baseline);
+  } else {
+    if (options.min_baseline_explicit)
+      throw std::invalid_argument(drive.name + ": --min-baseline needs poses; this drive has none (use --min-flow-px)");
+    if (options.min_flow_px < 0)
+      throw std::invalid_argument(drive.name + ": no poses, so the baseline rule is impossible; pass --min-flow-px P");
+    kept = SelectKeyframesByFlow(
+        static_cast<int>(drive.frames.size()),
+        [&](int i) {
+          cv::Mat gray;
+          cv::cvtColor(ResizeImage(LoadFrameImage(drive, drive.frames[i]), W, H), gray, cv::COLOR_RGB2GRAY);
+          return gray;
+        },
+        options.min_flow_px);
+  }
+  geometry::PinholeIntrinsics intr = geometry::PinholeIntrinsics::FromK(drive.K);
+  const Eigen::Matrix3d K_out = intr.Resized(drive.width, drive.height, W, H).K();
+  DriveMeta& m = out.meta;
+  m.name = drive.name;
+  m.height = H;
+  m.width = W;
+  m.K = K_out;
+  m.has_depth = drive.depth_kind != DepthKind::kNone;
+  m.has_poses = drive.has_poses;
+  m.seq_len = options.seq_len;
+  for (const int k : kept) {
+    const SourceFrame& f = drive.frames[k];
+    out.images.push_back(ResizeImage(LoadFrameImage(drive, f), W, H));
+    if (m.has_depth) out.depths.push_back(LoadFrameDepth(drive, f, W, H, K_out));
+    m.T_world_cam.push_back(f.T_world_cam);
+    m.source_index.push_back(f.index);
+    m.source_files.push_back(f.name);
+    m.timestamps.push_back(f.timestamp);
+  }
+  m.windows = MakeWindows(static_cast<int>(kept.size()), options.seq_len, options.stride);
+  m.Check();
+  return out;
+}
+
+std::vector<ShardPlan> PlanShards(const std::vector<DriveSource>& drives, const PreprocessOptions& options) {
+  const double cap = options.shard_size_mb * 1024.0 * 1024.0;
+  const double frame_bytes = static_cast<double>(options.width) * options.height * 3;
+  std::vector<ShardPlan> plans;
+  double current = 0;
+  for (size_t i = 0; i < drives.size(); ++i) {
+    const double bytes = frame_bytes * static_cast<double>(drives[i].frames.size());
+    if (plans.empty() || (current > 0 && current + bytes > cap)) {
+      plans.emplace_back();
+      current = 0;
+    }
+    plans.back().drive_indices.push_back(i);
+    current += bytes;
+  }
+  for (size_t s = 0; s < plans.size(); ++s) {
+    char buf[32];
+    std::snprintf(buf, sizeof(buf), "shard_%05zu.h5", s);
+    plans[s].file_name = buf;
+  }
+  return plans;
+}
+
+std::string TaskManifestName(int task_index, int task_count) {
+  if (task_count == 1) return "manifest.json";
+  return "manifest.task-" + std::to_string(task_index) + "-of-" + std::to_string(task_count) + ".json";
+}
+
+PreprocessResult RunPreprocess(const PreprocessOptions& options) {
+  options.Check();
+  const auto t0 = Clock::now();
+  const std::vector<DriveSource> drives = ListSources(options);
+  {
+    std::set<std::string> names;
+    for (const auto& d : drives)
+      if (!names.insert(d.name).second) throw std::runtime_error("two input drives are both named '" + d.name + "'");
+  }
+  const auto plans = PlanShards(drives, options);
+  fs::create_directories(options.out_dir);
+  const nlohmann::json config = options.ConfigJson();
+  PreprocessResult result;
+  Manifest& manifest = result.manifest;
+  manifest.root = fs::absolute(options.out_dir).lexically_normal().string();
+  manifest.shard_format_version = kShardFormatVersion;
+  manifest.rdvo_version = RDVO_VERSION;
+  manifest.config = config;
+  manifest.task_index = options.task_index;
+  manifest.task_count = options.task_count;
+
+  // This task's shards (round robin over the deterministic plan).
+  std::vector<const ShardPlan*> mine;
+  for (size_t s = 0; s < plans.size(); ++s)
+    if (static_cast<int>(s % options.task_count) == options.task_index) mine.push_back(&plans[s]);
+  int64_t total_frames = 0, done_frames = 0;
+  int total_drives = 0, done_drives = 0;
+  for (const auto* p : mine)
+    for (size_t i : p->drive_indices) {
+      total_frames += static_cast<int64_t>(drives[i].frames.size());
+      ++total_drives;
+    }
+  auto progress = [&] {
+    if (!options.progress) return;
+    const double el = Seconds(t0, Clock::now());
+    const double fps = el > 0 ? done_frames / el : 0;
+    std::fprintf(stderr, "\r[preprocess] drives %d/%d, frames %lld/%lld, %.1f frames/s, ETA %s   ", done_drives,
+                 total_drives, static_cast<long long>(done_frames), static_cast<long long>(total_frames), fps,
+                 FormatEta(fps > 0 ? (total_frames - done_frames) / fps : NAN).c_str());
+    std::fflush(stderr);
+  };
+
+  for (const ShardPlan* plan : mine) {
+    const fs::path shard_path = fs::path(manifest.root) / plan->file_name;
+    std::vector<std::string> planned_names;
+    for (size_t i : plan->drive_indices) planned_names.push_back(drives[i].name);
+    // Rerun: reuse a complete shard with the same drives and config.
+    if (fs::exists(shard_path)) {
+      try {
+        ShardReader existing(shard_path.string(), /*verify_checksums=*/true);
+        std::vector<std::string> names;
+        ManifestShard ms;
+        for (const auto& d : existing.drives()) {
+          names.push_back(d.name);
+          ms.drives.push_back(d.name);
+          ms.drive_frames.push_back(d.num_frames());
+          ms.drive_windows.push_back(static_cast<int64_t>(d.windows.size()));
+          ms.frames += d.num_frames();
+          ms.windows += static_cast<int64_t>(d.windows.size());
+        }
+        if (names == planned_names && existing.config() == config) {
+          ms.path = shard_path.string();
+          ms.checksum = existing.ContentChecksum();
+          ms.bytes = static_cast<int64_t>(fs::file_size(shard_path));
+          manifest.shards.push_back(ms);
+          ++result.shards_skipped;
+          result.kept_frames += ms.frames;
+          for (size_t i : plan->drive_indices) {
+            done_frames += static_cast<int64_t>(drives[i].frames.size());
+            ++done_drives;
+          }
+          result.source_frames = done_frames;
+          progress();
+          continue;
+        }
+        if (options.progress) std::fprintf(stderr, "\n[preprocess] %s differs from the plan: rewriting\n", shard_path.c_str());
+      } catch (const std::exception& e) {
+        if (options.progress) std::fprintf(stderr, "\n[preprocess] %s is unusable (%s): rewriting\n", shard_path.c_str(), e.what());
+      }
+    }
+    ShardWriterOptions wo;
+    wo.compression_level = options.compression_level;
+    wo.shuffle = options.shuffle;
+    wo.config = config;
+    ShardWriter writer(shard_path.string(), wo);
+    // Decode/resize up to `jobs` drives in parallel; write them in order.
+    std::deque<std::future<ProcessedDrive>> inflight;
+    size_t next = 0;
+    auto launch = [&] {
+      const DriveSource* d = &drives[plan->drive_indices[next++]];
+      inflight.push_back(std::async(std::launch::async, [d, &options] { return ProcessDrive(*d, options); }));
+    };
+    while (next < plan->drive_indices.size() && static_cast<int>(inflight.size()) < options.jobs) launch();
+    while (!inflight.empty()) {
+      ProcessedDrive pd = inflight.front().get();
+      inflight.pop_front();
+      if (next < plan->drive_indices.size()) launch();
+      writer.AddDrive(pd.meta, pd.images, pd.depths);
+      done_frames += pd.source_frames;
+      result.kept_frames += pd.meta.num_frames();
+      ++done_drives;
+      progress();
+    }
+    const ShardSummary summary = writer.Finish();
+    ManifestShard ms;
+    ms.path = summary.path;
+    ms.drives = summary.drives;
+    ms.drive_frames = summary.drive_frames;
+    ms.drive_windows = summary.drive_windows;
+    ms.frames = summary.frames;
+    ms.windows = summary.windows;
+    ms.checksum = summary.checksum;
+    ms.bytes = summary.bytes;
+    manifest.shards.push_back(ms);
+    ++result.shards_written;
+  }
+  result.source_frames = done_frames;
+  result.manifest_path = (fs::path(manifest.root) / TaskManifestName(options.task_index, options.task_count)).string();
+  WriteManifest(result.manifest_path, manifest);
+  result.seconds = Seconds(t0, Clock::now());
+  if (options.progress) std::fprintf(stderr, "\n");
+  return result;
+}
+
+Manifest MergeTaskManifests(const std::string& out_dir) {
+  const std::regex re("manifest\\.task-(\\d+)-of-(\\d+)\\.json");
+  std::map<int, std::string> found;
+  int count = -1;
+  if (!fs::is_directory(out_dir)) throw std::runtime_error(out_dir + ": not a folder");
+  for (const auto& e : fs::directory_iterator(out_dir)) {
+    std::smatch m;
+    const std::string name = e.path().filename().string();
+    if (!std::regex_match(name, m, re)) continue;
+    const int i = std::stoi(m[1]), n = std::stoi(m[2]);
+    if (count >= 0 && n != count)
+      throw std::runtime_error(out_dir + ": task manifests of different splits (" + std::to_string(count) + " and " +
+                               std::to_string(n) + " tasks); remove the stale ones");
+    count = n;
+    found[i] = e.path().string();
+  }
+  if (count < 0) throw std::runtime_error(out_dir + ": no manifest.task-I-of-N.json files to merge");
+  std::vector<std::string> paths;
+  for (int i = 0; i < count; ++i) {
+    if (!found.count(i))
+      throw std::runtime_error(out_dir + ": " + TaskManifestName(i, count) + " is missing (task " + std::to_string(i) +
+                               " not finished?)");
+    paths.push_back(found[i]);
+  }
+  Manifest merged = MergeManifests(paths);
+  WriteManifest((fs::path(out_dir) / "manifest.json").string(), merged);
+  return merged;
+}
+
+BenchResult BenchPreprocess(const PreprocessOptions& options) {
+  const std::vector<DriveSource> drives = ListSources(options);
+  BenchResult r;
+  auto t0 = Clock::now();
+  int64_t n = 0;
+  for (const auto& d : drives)
+    for (const auto& f : d.frames) {
+      const cv::Mat im = cv::imread(f.image_path, cv::IMREAD_COLOR);
+      if (im.empty()) throw std::runtime_error(f.image_path + ": cannot decode image");
+      ++n;
+    }
+  const double decode_s = Seconds(t0, Clock::now());
+  PreprocessOptions o = options;
+  o.task_index = 0;
+  o.task_count = 1;
+  o.progress = false;
+  o.min_baseline = 0;  // every frame goes through the whole path
+  // A fresh sub-folder so that nothing is skipped; removed afterwards.
+  o.out_dir = (fs::path(options.out_dir) / ("bench-" + std::to_string(::getpid()))).string();
+  if (fs::exists(o.out_dir)) throw std::runtime_error(o.out_dir + ": exists already");
+  t0 = Clock::now();
+  RunPreprocess(o);
+  fs::remove_all(o.out_dir);
+  const double full_s = Seconds(t0, Clock::now());
+  r.frames = n;
+  r.decode_fps = decode_s > 0 ? n / decode_s : 0;
+  r.preprocess_fps = full_s > 0 ? n / full_s : 0;
+  return r;
+}
+
+}  // namespace rdvo::preprocess

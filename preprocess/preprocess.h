@@ -1,0 +1,91 @@
+// The `rdvo preprocess` job: readers -> keyframes -> resize + K scaling -> windows -> HDF5 shards +
+// manifest.json. Deterministic: the shard plan depends only on the input listing and the options,
+// so any --task-index/--task-count split writes the same shards as one job.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include <nlohmann/json.hpp>
+
+#include <string>
+#include <vector>
+
+#include "preprocess/manifest.h"
+#include "preprocess/shard.h"
+#include "preprocess/source.h"
+
+namespace rdvo::preprocess {
+
+struct PreprocessOptions {
+  // Exactly one source.
+  std::string kitti_raw;              // root of KITTI raw
+  std::vector<std::string> drives;    // raw drive filter
+  std::vector<int> raw_cameras = {2};
+  std::string depth_source = "auto";  // raw: auto | none | velodyne | npz
+  std::string kitti_odom;             // root of KITTI odometry
+  std::vector<std::string> sequences;
+  std::vector<int> odom_cameras = {2};
+  FolderReaderOptions folder;         // used when folder.images is set
+
+  std::string out_dir;
+  double min_baseline = 0.3;          // metres; needs poses
+  bool min_baseline_explicit = false; // the user asked for it (refused without poses)
+  double min_flow_px = -1;            // > 0: image-motion rule instead (frames without poses)
+  int seq_len = 10, stride = 1;
+  int height = 128, width = 416;
+  int compression_level = 4;
+  bool shuffle = true;
+  double shard_size_mb = 1024;        // cap on a shard's uncompressed frame bytes (whole drives)
+  int jobs = 1;
+  int task_index = 0, task_count = 1;
+  bool progress = true;
+
+  void Check() const;
+  // Everything that changes the output (stored in every shard and the manifest).
+  nlohmann::json ConfigJson() const;
+};
+
+// Drives of the chosen source, in deterministic order.
+std::vector<DriveSource> ListSources(const PreprocessOptions& options);
+
+struct ProcessedDrive {
+  DriveMeta meta;
+  std::vector<cv::Mat> images;  // RGB at output resolution
+  std::vector<cv::Mat> depths;  // CV_32F (empty when no depth)
+  int64_t source_frames = 0;
+};
+// Keyframes, image decode + INTER_AREA resize, K scaling, depth at output resolution, windows.
+ProcessedDrive ProcessDrive(const DriveSource& drive, const PreprocessOptions& options);
+// RGB uint8 image resized with INTER_AREA (a copy if the size is unchanged).
+cv::Mat ResizeImage(const cv::Mat& rgb, int width, int height);
+
+struct ShardPlan {
+  std::string file_name;          // shard_00000.h5
+  std::vector<size_t> drive_indices;
+};
+// Groups consecutive whole drives while their source frame count x H x W x 3 stays under the cap.
+std::vector<ShardPlan> PlanShards(const std::vector<DriveSource>& drives, const PreprocessOptions& options);
+
+struct PreprocessResult {
+  Manifest manifest;
+  std::string manifest_path;
+  int shards_written = 0, shards_skipped = 0;
+  int64_t source_frames = 0, kept_frames = 0;
+  double seconds = 0;
+};
+PreprocessResult RunPreprocess(const PreprocessOptions& options);
+
+// Name of the manifest written by task i of n ("manifest.json" when n == 1).
+std::string TaskManifestName(int task_index, int task_count);
+// Merges out_dir/manifest.task-*-of-N.json (all N present) into out_dir/manifest.json.
+Manifest MergeTaskManifests(const std::string& out_dir);
+
+struct BenchResult {
+  int64_t frames = 0;
+  double decode_fps = 0;      // PNG decode only
+  double preprocess_fps = 0;  // decode + RGB + resize + depth + HDF5 write (one job)
+};
+// Benchmark for `rdvo bench preprocess`: the same images decoded alone vs fully preprocessed.
+BenchResult BenchPreprocess(const PreprocessOptions& options);
+
+}  // namespace rdvo::preprocess

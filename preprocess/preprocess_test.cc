@@ -1,0 +1,241 @@
+// End-to-end preprocessing of ../shared/data/kitti_odom_seq with the folder and odometry readers:
+// the 0.3 m keyframe rule against an independent computation, windows, stored pixels, K scaling,
+// task splits, reruns and input errors.
+#include "preprocess/preprocess.h"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "preprocess/keyframes.h"
+#include "tests/test_util.h"
+
+namespace rdvo::preprocess {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Independent, simple version of the rule: parse tx ty tz of each KITTI pose line.
+std::vector<int> KeptByBaseline(const fs::path& poses, double min_baseline) {
+  std::ifstream in(poses);
+  std::string line;
+  std::vector<std::array<double, 3>> c;
+  while (std::getline(in, line)) {
+    std::istringstream s(line);
+    double v[12];
+    for (double& x : v) s >> x;
+    c.push_back({v[3], v[7], v[11]});
+  }
+  std::vector<int> kept = {0};
+  for (size_t j = 1; j < c.size(); ++j) {
+    const auto& a = c[kept.back()];
+    const double d = std::sqrt((c[j][0] - a[0]) * (c[j][0] - a[0]) + (c[j][1] - a[1]) * (c[j][1] - a[1]) +
+                               (c[j][2] - a[2]) * (c[j][2] - a[2]));
+    if (d >= min_baseline) kept.push_back(static_cast<int>(j));
+  }
+  return kept;
+}
+
+PreprocessOptions FolderOptions(const fs::path& seq, const fs::path& out) {
+  PreprocessOptions o;
+  o.folder.images = (seq / "image_l").string();
+  o.folder.calib = (seq / "calib.txt").string();
+  o.folder.poses = (seq / "poses.txt").string();
+  o.out_dir = out.string();
+  o.progress = false;
+  return o;
+}
+
+class KittiOdomSeq : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(KittiOdomSeq, FolderReaderKeyframesWindowsPixelsAndK) {
+  RDVO_REQUIRE_SHARED_DATA(data);
+  const fs::path seq = data / "kitti_odom_seq" / GetParam();
+  testing::TempDir tmp("odomseq");
+  const PreprocessResult r = RunPreprocess(FolderOptions(seq, tmp / "out"));
+  ASSERT_EQ(r.manifest.shards.size(), 1u);
+  ShardReader reader(r.manifest.shards[0].path);
+  ASSERT_EQ(reader.drives().size(), 1u);
+  const DriveMeta& m = reader.drives()[0];
+  const std::vector<int> expect = KeptByBaseline(seq / "poses.txt", 0.3);
+  std::vector<int> kept(m.source_index.begin(), m.source_index.end());
+  EXPECT_EQ(kept, expect);
+  EXPECT_GT(expect.size(), 12u);
+  EXPECT_EQ(static_cast<int64_t>(m.windows.size()), m.num_frames() - 9);
+  EXPECT_EQ(m.name, GetParam() + "/image_l");
+  // Pixels: cv::imread (grayscale -> 3 equal channels) + INTER_AREA resize, RGB order.
+  const cv::Mat first = cv::imread((seq / "image_l" / "000000.png").string(), cv::IMREAD_COLOR);
+  for (int64_t f : {int64_t{0}, m.num_frames() / 2, m.num_frames() - 1}) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06d.png", static_cast<int>(m.source_index[f]));
+    cv::Mat bgr = cv::imread((seq / "image_l" / name).string(), cv::IMREAD_COLOR), small, rgb;
+    cv::resize(bgr, small, cv::Size(416, 128), 0, 0, cv::INTER_AREA);
+    cv::cvtColor(small, rgb, cv::COLOR_BGR2RGB);
+    EXPECT_EQ(cv::norm(reader.ReadImage(0, f), rgb, cv::NORM_INF), 0) << f;
+    EXPECT_EQ(m.source_files[f], "image_l/" + std::string(name));
+  }
+  // K: fx' = fx·sx, cx' = (cx + 0.5)·sx − 0.5 (pixel-centre rule) from the first calib line.
+  std::ifstream in(seq / "calib.txt");
+  double P[12];
+  for (double& x : P) in >> x;
+  const double sx = 416.0 / first.cols, sy = 128.0 / first.rows;
+  EXPECT_NEAR(m.K(0, 0), P[0] * sx, 1e-9);
+  EXPECT_NEAR(m.K(1, 1), P[5] * sy, 1e-9);
+  EXPECT_NEAR(m.K(0, 2), (P[2] + 0.5) * sx - 0.5, 1e-9);
+  EXPECT_NEAR(m.K(1, 2), (P[6] + 0.5) * sy - 0.5, 1e-9);
+  EXPECT_EQ(m.K(2, 2), 1.0);
+}
+
+INSTANTIATE_TEST_SUITE_P(Sequences, KittiOdomSeq, ::testing::Values("KITTI_sequence_1", "KITTI_sequence_2"));
+
+// Builds a KITTI odometry layout (sequences/NN/image_2, keyed calib.txt, poses/NN.txt) from the two
+// kitti_odom_seq folders by symlinks.
+fs::path MakeOdomLayout(const fs::path& data, const fs::path& root) {
+  for (const auto& [nn, folder] : std::vector<std::pair<std::string, std::string>>{{"06", "KITTI_sequence_1"},
+                                                                                     {"01", "KITTI_sequence_2"}}) {
+    const fs::path src = data / "kitti_odom_seq" / folder;
+    fs::create_directories(root / "sequences" / nn);
+    fs::create_directories(root / "poses");
+    fs::create_directory_symlink(src / "image_l", root / "sequences" / nn / "image_0");
+    fs::create_symlink(src / "poses.txt", root / "poses" / (nn + ".txt"));
+    std::ifstream in(src / "calib.txt");
+    std::ofstream out(root / "sequences" / nn / "calib.txt");
+    std::string line;
+    int i = 0;
+    while (std::getline(in, line))
+      if (!line.empty()) out << "P" << i++ << ": " << line << "\n";
+    // P2, P3 absent in the source: the odometry reader only needs the camera asked for (0 here).
+  }
+  return root;
+}
+
+TEST(Preprocess, TaskSplitIsByteIdenticalToOneJobAndRerunSkips) {
+  RDVO_REQUIRE_SHARED_DATA(data);
+  testing::TempDir tmp("split");
+  const fs::path root = MakeOdomLayout(data, tmp / "odom");
+  PreprocessOptions o;
+  o.kitti_odom = root.string();
+  o.odom_cameras = {0};
+  o.height = 64;
+  o.width = 208;
+  o.seq_len = 5;
+  o.shard_size_mb = 0.5;  // 51 x 64 x 208 x 3 = 2 MB per drive: one drive per shard
+  o.progress = false;
+  o.out_dir = (tmp / "one").string();
+  const PreprocessResult one = RunPreprocess(o);
+  ASSERT_EQ(one.manifest.shards.size(), 2u);
+  EXPECT_EQ(one.manifest.shards[0].drives[0], "01/image_0");  // sorted sequence order
+  // The same job as two tasks, then merged.
+  o.out_dir = (tmp / "two").string();
+  o.task_count = 2;
+  o.jobs = 2;
+  for (int t = 0; t < 2; ++t) {
+    o.task_index = t;
+    const PreprocessResult part = RunPreprocess(o);
+    EXPECT_EQ(part.manifest.shards.size(), 1u);
+    EXPECT_TRUE(fs::exists(tmp / "two" / TaskManifestName(t, 2)));
+  }
+  const Manifest merged = MergeTaskManifests((tmp / "two").string());
+  ASSERT_EQ(merged.shards.size(), 2u);
+  for (size_t s = 0; s < 2; ++s) {
+    EXPECT_EQ(merged.shards[s].checksum, one.manifest.shards[s].checksum);
+    EXPECT_EQ(merged.shards[s].windows, one.manifest.shards[s].windows);
+    ShardReader a(one.manifest.shards[s].path), b(merged.shards[s].path);
+    ASSERT_EQ(a.drives().size(), 1u);
+    ASSERT_EQ(b.drives().size(), 1u);
+    EXPECT_EQ(a.drives()[0].windows, b.drives()[0].windows);
+    EXPECT_EQ(a.drives()[0].source_index, b.drives()[0].source_index);
+    for (int64_t f = 0; f < a.drives()[0].num_frames(); ++f)
+      ASSERT_EQ(cv::norm(a.ReadImage(0, f), b.ReadImage(0, f), cv::NORM_INF), 0);
+    // Whole files are byte-identical (no HDF5 timestamps are stored).
+    std::ifstream fa(one.manifest.shards[s].path, std::ios::binary), fb(merged.shards[s].path, std::ios::binary);
+    const std::string ba((std::istreambuf_iterator<char>(fa)), {}), bb((std::istreambuf_iterator<char>(fb)), {});
+    EXPECT_TRUE(ba == bb) << "shard " << s << " differs in bytes";
+  }
+  const Manifest read_back = ReadManifest((tmp / "two").string());
+  EXPECT_EQ(read_back.total_windows(), one.manifest.total_windows());
+  // Rerun: both shards complete -> skipped.
+  o.out_dir = (tmp / "one").string();
+  o.task_count = 1;
+  o.task_index = 0;
+  const PreprocessResult again = RunPreprocess(o);
+  EXPECT_EQ(again.shards_skipped, 2);
+  EXPECT_EQ(again.shards_written, 0);
+  EXPECT_EQ(again.manifest.shards[1].checksum, one.manifest.shards[1].checksum);
+}
+
+TEST(Preprocess, RefusesBaselineWithoutPosesAndOffersFlowRule) {
+  RDVO_REQUIRE_SHARED_DATA(data);
+  testing::TempDir tmp("noposes");
+  PreprocessOptions o = FolderOptions(data / "kitti_odom_seq" / "KITTI_sequence_1", tmp / "out");
+  o.folder.poses.clear();
+  o.min_baseline_explicit = true;
+  try {
+    RunPreprocess(o);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("--min-baseline needs camera poses"), std::string::npos) << e.what();
+  }
+  o.min_baseline_explicit = false;
+  o.min_flow_px = 6;
+  o.seq_len = 3;
+  const PreprocessResult r = RunPreprocess(o);
+  ShardReader reader(r.manifest.shards[0].path);
+  const DriveMeta& m = reader.drives()[0];
+  EXPECT_FALSE(m.has_poses);
+  EXPECT_GT(m.num_frames(), 3);
+  EXPECT_LT(m.num_frames(), 51);  // 6 px median flow at 416 px width drops some of the 51 frames
+  EXPECT_TRUE(std::isnan(m.T_world_cam[0](0, 0)));
+}
+
+TEST(Preprocess, BadInputsGiveOneClearError) {
+  RDVO_REQUIRE_SHARED_DATA(data);
+  testing::TempDir tmp("badin");
+  const fs::path seq = data / "kitti_odom_seq" / "KITTI_sequence_1";
+  // Pose file with 11 numbers on line 3 (via geometry/pose_io.h).
+  {
+    std::ifstream in(seq / "poses.txt");
+    std::ofstream out(tmp / "poses.txt");
+    std::string line;
+    int i = 0;
+    while (std::getline(in, line)) {
+      if (++i == 3) line = line.substr(0, line.find_last_of(' '));
+      out << line << "\n";
+    }
+  }
+  PreprocessOptions o = FolderOptions(seq, tmp / "out");
+  o.folder.poses = (tmp / "poses.txt").string();
+  try {
+    RunPreprocess(o);
+    FAIL();
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("poses.txt:3"), std::string::npos) << e.what();
+  }
+  // Image/pose count mismatch (image_r has 11 frames, poses.txt 51).
+  o = FolderOptions(seq, tmp / "out");
+  o.folder.images = (seq / "image_r").string();
+  try {
+    RunPreprocess(o);
+    FAIL();
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("51 poses"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(tmp / "out" / "manifest.json"));
+}
+
+TEST(Keyframes, BaselineRuleAndWindows) {
+  std::vector<Eigen::Vector3d> c = {{0, 0, 0}, {0, 0, 0.2}, {0, 0, 0.31}, {0, 0, 0.5}, {0, 0, 0.61}, {0, 0, 0.61}};
+  EXPECT_EQ(SelectKeyframesByBaseline(c, 0.3), (std::vector<int>{0, 2, 4}));
+  const auto w = MakeWindows(7, 3, 2);
+  ASSERT_EQ(w.size(), 3u);
+  EXPECT_EQ(w[2], (std::vector<int32_t>{4, 5, 6}));
+  EXPECT_TRUE(MakeWindows(2, 3, 1).empty());
+}
+
+}  // namespace
+}  // namespace rdvo::preprocess

@@ -1,0 +1,186 @@
+// Shard writer/reader round trip, checksums catching a bit flip, and manifest path rules.
+#include "preprocess/shard.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "preprocess/manifest.h"
+#include "tests/test_util.h"
+
+namespace rdvo::preprocess {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Drive {
+  DriveMeta meta;
+  std::vector<cv::Mat> images, depths;
+};
+
+Drive MakeDrive(const std::string& name, int frames, int H, int W, int seq_len, uint32_t seed, bool depth) {
+  std::mt19937 rng(seed);
+  Drive d;
+  d.meta.name = name;
+  d.meta.height = H;
+  d.meta.width = W;
+  d.meta.K << 100, 0, W / 2.0, 0, 110, H / 2.0, 0, 0, 1;
+  d.meta.has_depth = depth;
+  d.meta.seq_len = seq_len;
+  for (int f = 0; f < frames; ++f) {
+    cv::Mat im(H, W, CV_8UC3);
+    for (size_t i = 0; i < im.total() * 3; ++i) im.data[i] = static_cast<uint8_t>(rng());
+    d.images.push_back(im);
+    if (depth) {
+      cv::Mat z(H, W, CV_32F, cv::Scalar(0));
+      for (int r = 0; r < H; ++r)
+        for (int c = 0; c < W; ++c)
+          if ((r + c + f) % 3 == 0) z.at<float>(r, c) = 1.0f + static_cast<float>(rng() % 20000) / 256.0f;
+      d.depths.push_back(z);
+    }
+    Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
+    T(2, 3) = 0.5 * f;
+    d.meta.T_world_cam.push_back(T);
+    d.meta.source_index.push_back(2 * f + 1);
+    d.meta.source_files.push_back(name + "/" + std::to_string(2 * f + 1) + ".png");
+    d.meta.timestamps.push_back(0.1 * f);
+  }
+  for (int s = 0; s + seq_len <= frames; ++s) {
+    std::vector<int32_t> w;
+    for (int j = 0; j < seq_len; ++j) w.push_back(s + j);
+    d.meta.windows.push_back(w);
+  }
+  return d;
+}
+
+TEST(Shard, RoundTripKeepsEveryDatasetExactly) {
+  testing::TempDir tmp("shard");
+  const std::string path = (tmp / "a.h5").string();
+  Drive a = MakeDrive("drive_a", 6, 12, 20, 3, 1, true);
+  Drive b = MakeDrive("drive_b", 4, 12, 20, 3, 2, false);
+  ShardWriterOptions o;
+  o.compression_level = 6;
+  o.config = {{"seq_len", 3}};
+  ShardSummary summary;
+  {
+    ShardWriter w(path, o);
+    w.AddDrive(a.meta, a.images, a.depths);
+    w.AddDrive(b.meta, b.images, b.depths);
+    EXPECT_FALSE(fs::exists(path));  // only the temporary exists before Finish
+    summary = w.Finish();
+  }
+  EXPECT_EQ(summary.frames, 10);
+  EXPECT_EQ(summary.windows, 4 + 2);
+  ShardReader r(path);
+  ASSERT_EQ(r.drives().size(), 2u);
+  EXPECT_EQ(r.config()["seq_len"], 3);
+  EXPECT_EQ(r.format_version(), kShardFormatVersion);
+  EXPECT_EQ(r.compression_level(), 6);
+  EXPECT_EQ(r.ContentChecksum(), summary.checksum);
+  const DriveMeta& m = r.drives()[0];
+  EXPECT_EQ(m.name, "drive_a");
+  EXPECT_EQ(m.source_index, a.meta.source_index);
+  EXPECT_EQ(m.source_files, a.meta.source_files);
+  EXPECT_EQ(m.timestamps, a.meta.timestamps);
+  EXPECT_EQ(m.windows, a.meta.windows);
+  EXPECT_TRUE(m.K.isApprox(a.meta.K, 0));
+  EXPECT_DOUBLE_EQ(m.T_world_cam[5](2, 3), 2.5);
+  EXPECT_FALSE(r.drives()[1].has_depth);
+  EXPECT_TRUE(r.ReadDepth(1, 0).empty());
+  for (int f = 0; f < 6; ++f) {
+    const cv::Mat im = r.ReadImage(0, f);
+    EXPECT_EQ(cv::norm(im, a.images[f], cv::NORM_INF), 0) << f;
+    const cv::Mat z = r.ReadDepth(0, f);
+    // uint16 metres*256: exact for the multiples of 1/256 written above; zeros stay zero.
+    EXPECT_EQ(cv::norm(z, a.depths[f], cv::NORM_INF), 0) << f;
+  }
+  EXPECT_EQ(cv::norm(r.ReadImage(1, 3), b.images[3], cv::NORM_INF), 0);
+  EXPECT_NO_THROW(r.VerifyAll());
+}
+
+TEST(Shard, ChecksumCatchesABitFlipAndNamesFileAndDataset) {
+  testing::TempDir tmp("shard");
+  const std::string path = (tmp / "flip.h5").string();
+  Drive a = MakeDrive("drive_a", 3, 16, 24, 2, 7, false);
+  ShardWriterOptions o;
+  o.compression_level = 0;  // raw bytes on disk: the flip lands in frame 1 for sure
+  {
+    ShardWriter w(path, o);
+    w.AddDrive(a.meta, a.images, a.depths);
+    w.Finish();
+  }
+  std::string bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const std::string needle(reinterpret_cast<const char*>(a.images[1].data), 64);
+  const size_t at = bytes.find(needle);
+  ASSERT_NE(at, std::string::npos);
+  bytes[at + 10] ^= 0x04;
+  {
+    std::ofstream out(path, std::ios::binary | std::ios::trunc);
+    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  }
+  ShardReader r(path, /*verify_checksums=*/true);  // small datasets are intact
+  EXPECT_NO_THROW(r.ReadImage(0, 0));
+  try {
+    r.ReadImage(0, 1);
+    FAIL() << "bit flip not detected";
+  } catch (const std::exception& e) {
+    const std::string msg = e.what();
+    EXPECT_NE(msg.find(path), std::string::npos) << msg;
+    EXPECT_NE(msg.find("/drive_0000/frames"), std::string::npos) << msg;
+  }
+  EXPECT_THROW(r.VerifyAll(), std::runtime_error);
+}
+
+TEST(Shard, ManifestUsesRelativePathsAndRefusesEscapes) {
+  testing::TempDir tmp("manifest");
+  Manifest m;
+  m.rdvo_version = "x";
+  m.shard_format_version = kShardFormatVersion;
+  ManifestShard s;
+  s.path = (tmp / "shard_00000.h5").string();
+  s.drives = {"d0", "d1"};
+  s.drive_frames = {3, 4};
+  s.drive_windows = {1, 2};
+  s.frames = 7;
+  s.windows = 3;
+  s.checksum = "crc32:deadbeef";
+  m.shards.push_back(s);
+  WriteManifest((tmp / "manifest.json").string(), m);
+  {
+    std::ifstream in(tmp / "manifest.json");
+    const auto j = nlohmann::json::parse(in);
+    EXPECT_EQ(j["shards"][0]["path"], "shard_00000.h5");
+    EXPECT_EQ(j["total_frames"], 7);
+  }
+  const Manifest back = ReadManifest(tmp.path().string());
+  ASSERT_EQ(back.shards.size(), 1u);
+  EXPECT_EQ(back.shards[0].path, s.path);
+  EXPECT_EQ(back.shards[0].drive_windows[1], 2);
+  EXPECT_EQ(back.total_windows(), 3);
+  for (const std::string bad : {"../evil.h5", "/etc/passwd", "a/../../b.h5"}) {
+    std::ifstream in(tmp / "manifest.json");
+    auto j = nlohmann::json::parse(in);
+    j["shards"][0]["path"] = bad;
+    std::ofstream(tmp / "bad.json") << j.dump();
+    try {
+      ReadManifest((tmp / "bad.json").string());
+      FAIL() << bad;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("refused"), std::string::npos) << e.what();
+    }
+  }
+}
+
+TEST(Shard, Crc32MatchesTheStandardCheckValue) {
+  EXPECT_EQ(Crc32("123456789", 9), 0xCBF43926u);
+  EXPECT_EQ(Crc32("6789", 4, Crc32("12345", 5)), 0xCBF43926u);
+}
+
+}  // namespace
+}  // namespace rdvo::preprocess
