@@ -21,6 +21,11 @@ struct Command {
 bool RegisterCommand(Command command);
 const std::vector<Command>& Commands();
 
+// Records that the flag `name` (defined in apps/shared_flags.cc) is used by the comma-separated
+// subcommands `users`, so their --help lists it.
+bool RegisterSharedFlag(const char* name, const char* users);
+bool IsSharedFlagUsedBy(const std::string& name, const std::string& command);
+
 // Used by subcommands that later issues fill in.
 int NotImplemented(const std::string& name);
 

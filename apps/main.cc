@@ -47,7 +47,8 @@ void PrintCommandHelp(const Command& c) {
   const std::string own = Basename(c.source_file);
   for (const auto& f : flags) {
     const std::string file = Basename(f.filename);
-    const bool common = file == "common_flags.cc" || f.name == "v";
+    const bool common = file == "common_flags.cc" || f.name == "v" ||
+                        (file == "shared_flags.cc" && IsSharedFlagUsedBy(f.name, c.name));
     if (file != own && !common) continue;
     std::string dashed = f.name;
     std::replace(dashed.begin(), dashed.end(), '_', '-');
@@ -56,7 +57,22 @@ void PrintCommandHelp(const Command& c) {
   }
 }
 
+std::map<std::string, std::string>& SharedFlags() {
+  static std::map<std::string, std::string> users;
+  return users;
+}
+
 }  // namespace
+
+bool RegisterSharedFlag(const char* name, const char* users) {
+  SharedFlags()[name] = std::string(",") + users + ",";
+  return true;
+}
+
+bool IsSharedFlagUsedBy(const std::string& name, const std::string& command) {
+  const auto it = SharedFlags().find(name);
+  return it != SharedFlags().end() && it->second.find("," + command + ",") != std::string::npos;
+}
 
 bool RegisterCommand(Command command) {
   Registry().push_back(std::move(command));
