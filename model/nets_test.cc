@@ -164,22 +164,23 @@ TEST_F(NetsTest, ForwardBackwardHalvesMatchSeparateRuns) {
             1e-6);
 }
 
-TEST_F(NetsTest, ParameterCounts) {
-  const ParameterCounts paper = CountModelParameters(ModelConfig::Preset("paper"));
-  // Independent estimate in the issue: DepthNet ~41.7 M, PoseNet ~37.3 M (conv biases before norms and
-  // BatchNorm affine parameters account for small differences).
-  EXPECT_NEAR(paper.depth / 1e6, 41.7, 0.2);
-  EXPECT_NEAR(paper.pose / 1e6, 37.3, 0.2);
-  const ParameterCounts tiny = CountModelParameters(ModelConfig::Preset("tiny"));
-  EXPECT_LT(tiny.depth, paper.depth / 10);
-  EXPECT_GT(tiny.depth, paper.depth / 20);
-  std::printf("%s\n", ParameterSummary(ModelConfig::Preset("paper")).c_str());
-}
-
-TEST_F(NetsTest, PaperFullSizeForward) {
+// Builds the paper nets once: parameter counts, then one full-size forward.
+TEST_F(NetsTest, PaperParameterCountsAndFullSizeForward) {
   const ModelConfig c = ModelConfig::Preset("paper");
   DepthNet depth(c);
   PoseNet pose(c);
+  const ParameterCounts paper = CountModelParameters(depth, pose);
+  // Independent estimate in the issue: DepthNet ~41.7 M, PoseNet ~37.3 M. rdvo's convs that feed a norm
+  // have no bias, which is where small differences come from.
+  EXPECT_NEAR(paper.depth / 1e6, 41.7, 0.1);
+  EXPECT_NEAR(paper.pose / 1e6, 37.3, 0.1);
+  EXPECT_EQ(paper.depth, 41655505);
+  EXPECT_EQ(paper.pose, 37338054);
+  std::printf("%s\n", ParameterSummary(c).c_str());
+  const ParameterCounts tiny = CountModelParameters(ModelConfig::Preset("tiny"));
+  EXPECT_LT(tiny.depth, paper.depth / 10);
+  EXPECT_GT(tiny.depth, paper.depth / 20);
+
   depth->eval();
   pose->eval();
   torch::NoGradGuard no_grad;
