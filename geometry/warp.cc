@@ -36,13 +36,15 @@ torch::Tensor SampleBilinear(const torch::Tensor& src, const torch::Tensor& pixe
                         F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(true));
 }
 
-torch::Tensor InBounds(const torch::Tensor& pixels, int64_t src_height, int64_t src_width) {
+torch::Tensor InBounds(const torch::Tensor& pixels, int64_t src_height, int64_t src_width, double tolerance) {
   CheckPixels(pixels, "InBounds");
+  TORCH_CHECK(tolerance >= 0 && tolerance < 0.5, "InBounds: tolerance must be in [0, 0.5), got ", tolerance);
   const torch::Tensor u = pixels.narrow(1, 0, 1);
   const torch::Tensor v = pixels.narrow(1, 1, 1);
-  return (u >= 0).logical_and(u <= static_cast<double>(src_width - 1))
-      .logical_and(v >= 0)
-      .logical_and(v <= static_cast<double>(src_height - 1));
+  return (u >= -tolerance)
+      .logical_and(u <= static_cast<double>(src_width - 1) + tolerance)
+      .logical_and(v >= -tolerance)
+      .logical_and(v <= static_cast<double>(src_height - 1) + tolerance);
 }
 
 WarpResult InverseWarp(const torch::Tensor& src, const torch::Tensor& depth_tgt, const torch::Tensor& T_src_tgt,

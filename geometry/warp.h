@@ -13,8 +13,12 @@ namespace rdvo::geometry {
 torch::Tensor PixelsToGrid(const torch::Tensor& pixels, int64_t src_height, int64_t src_width);
 // Bilinear sample src [B, C, Hs, Ws] at pixels [B, 2, H, W] -> [B, C, H, W] (zeros outside).
 torch::Tensor SampleBilinear(const torch::Tensor& src, const torch::Tensor& pixels);
-// [B, 1, H, W] bool: 0 <= u <= Ws - 1 and 0 <= v <= Hs - 1.
-torch::Tensor InBounds(const torch::Tensor& pixels, int64_t src_height, int64_t src_width);
+// [B, 1, H, W] bool: -tol <= u <= Ws - 1 + tol and -tol <= v <= Hs - 1 + tol. The small tolerance keeps
+// border pixels whose projection is off by rounding (e.g. u = -1e-7 under the identity pose) valid;
+// there the zeros padding contributes a weight of at most tol.
+constexpr double kInBoundsTolerance = 1e-3;
+torch::Tensor InBounds(const torch::Tensor& pixels, int64_t src_height, int64_t src_width,
+                       double tolerance = kInBoundsTolerance);
 
 struct WarpResult {
   torch::Tensor warped;  // [B, C, H, W]: I_src sampled at the target pixels' projections
