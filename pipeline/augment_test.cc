@@ -99,7 +99,8 @@ TEST_F(AugmentTest, FlippedIntrinsicsMirrorProjections) {
   EXPECT_TRUE(torch::allclose(FlipPoses(A).matmul(FlipPoses(B)), FlipPoses(A.matmul(B))));
   EXPECT_DOUBLE_EQ(FlipPoses(A)[0][3].item<double>(), -1.0);
   EXPECT_DOUBLE_EQ(FlipPoses(A)[0][1].item<double>(), 1.0);
-  EXPECT_DOUBLE_EQ(FlipPoses(A)[1][1].item<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(FlipPoses(A)[1][0].item<double>(), -1.0);
+  EXPECT_DOUBLE_EQ(FlipPoses(A)[1][3].item<double>(), 2.0);
 }
 
 // Renders two consecutive synthetic frames, cropped so that cx is off-centre.
