@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "geometry/camera.h"
+#include "preprocess/keyframes.h"
 #include "geometry/warp.h"
 #include "tests/test_util.h"
 
@@ -270,6 +271,10 @@ TEST_F(SynthTest, SpeedAndStops) {
   }
   EXPECT_LT(kept, 100 - 12);
   EXPECT_GT(kept, 100 - 30);
+  // preprocess's keyframe selection agrees.
+  std::vector<Eigen::Vector3d> centres;
+  for (const auto& T : scene.T_world_cam()) centres.push_back(T.topRightCorner<3, 1>());
+  EXPECT_EQ(static_cast<int>(SelectKeyframesByBaseline(centres, 0.3).size()), kept);
 
   // Without stops every step is 1 m.
   options.stops = false;
