@@ -23,8 +23,8 @@ torch::Tensor Hat(const torch::Tensor& v);
 // [..., 3, 3] -> [..., 3]; inverse of Hat (reads the antisymmetric part).
 torch::Tensor Vee(const torch::Tensor& S);
 
-// Axis-angle [..., 3] -> rotation [..., 3, 3] (Rodrigues; Taylor expansion below |theta| < 1e-4 for
-// float64, 1e-2 for float32, so the gradient is exact at 0).
+// Axis-angle [..., 3] -> rotation [..., 3, 3] (Rodrigues; the theta-dependent coefficients are evaluated
+// in float64 for both dtypes, with a Taylor expansion below |theta| < 1e-4, so the gradient is exact at 0).
 torch::Tensor SO3Exp(const torch::Tensor& omega);
 // Rotation [..., 3, 3] -> axis-angle [..., 3], |theta| in [0, pi]; correct near 0 (Taylor) and near
 // pi (axis from the symmetric part).

@@ -224,7 +224,7 @@ TEST_F(Se3Test, TorchMatchesEigen) {
     EXPECT_LT((log_e - xi_e).cwiseAbs().maxCoeff(), 1e-8) << "theta " << angles[i];
     EXPECT_LT((SO3LogEigen(SO3ExpEigen(w_e)) - w_e).cwiseAbs().maxCoeff(), 1e-9) << "theta " << angles[i];
     EXPECT_LT((ToEigen3(R_euler[i]) - EulerToRotationEigen(eul)).cwiseAbs().maxCoeff(), 1e-14);
-    EXPECT_NEAR(RotationAngle(SO3ExpEigen(w_e)), angles[i], angles[i] > 3.0 ? 1e-7 : 1e-7);
+    EXPECT_NEAR(RotationAngle(SO3ExpEigen(w_e)), angles[i], 1e-7);  // acos: ~sqrt(eps) near 0 and pi
     const Eigen::Matrix4d U = SE3ExpEigen(Vector6d::Constant(0.3));
     EXPECT_LT((SE3ComposeEigen(T_e, U) - T_e * U).cwiseAbs().maxCoeff(), 1e-15);
     EXPECT_LT((SE3ComposeEigen(SE3InverseEigen(T_e), T_e) - Eigen::Matrix4d::Identity()).cwiseAbs().maxCoeff(), 1e-14);
