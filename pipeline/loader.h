@@ -57,7 +57,8 @@ class BatchLoader {
 };
 
 // Loads `num_batches` consecutive batches starting at `start` (rolling over epochs) on a background
-// thread; Next() returns them in order, nullopt at the end, and rethrows loading errors.
+// thread; Next() returns them in order, nullopt at the end, and rethrows loading errors. The loader
+// (and its dataset) must outlive the Prefetcher; destroying the Prefetcher stops and joins its thread.
 class Prefetcher {
  public:
   Prefetcher(const BatchLoader& loader, SamplerPosition start, int64_t num_batches);

@@ -370,5 +370,38 @@ TEST_F(SynthTest, OptionsAreChecked) {
   EXPECT_THROW(SynthesiseScene(options, "/proc/rdvo-cannot-write-here"), std::runtime_error);
 }
 
+TEST_F(SynthTest, CommandLine) {
+  const std::string bin = rdvo::testing::RdvoBin();
+  if (!fs::exists(bin)) GTEST_SKIP() << "rdvo binary not built at '" << bin << "' (set RDVO_BIN)";
+  TempDir dir("rdvo-synth");
+  const auto ok = rdvo::testing::RunCommand(bin + " synth --out " + (dir / "out").string() +
+                                            " --frames 3 --height 24 --width 64 --sequences 2 --stops --turns --seed 9");
+  ASSERT_EQ(ok.exit_code, 0) << ok.output;
+  EXPECT_TRUE(fs::exists(dir / "out/sequences/01/image_2/000002.png"));
+  EXPECT_TRUE(fs::exists(dir / "out/sequences/01/depth/000002.png"));
+  EXPECT_EQ(ReadKittiPoses(dir / "out/poses/01.txt").size(), 3u);
+  const cv::Mat img = cv::imread((dir / "out/sequences/00/image_2/000000.png").string());
+  EXPECT_EQ(img.cols, 64);
+  EXPECT_EQ(img.rows, 24);
+  // Same seed through the library gives the same pixels.
+  SynthOptions options;
+  options.frames = 3;
+  options.height = 24;
+  options.width = 64;
+  options.stops = true;
+  options.turns = true;
+  cv::Mat rgb, bgr;
+  SynthScene(options, 9).Render(0, &rgb, nullptr);
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  EXPECT_EQ(cv::norm(img, bgr, cv::NORM_INF), 0.0);
+  // Bad input: one clear message, non-zero exit.
+  const auto bad = rdvo::testing::RunCommand(bin + " synth --out " + (dir / "bad").string() + " --frames 0");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("frames must be >= 1"), std::string::npos) << bad.output;
+  const auto missing = rdvo::testing::RunCommand(bin + " synth");
+  EXPECT_NE(missing.exit_code, 0);
+  EXPECT_NE(missing.output.find("--out"), std::string::npos) << missing.output;
+}
+
 }  // namespace
 }  // namespace rdvo::preprocess
