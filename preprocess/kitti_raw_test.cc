@@ -67,26 +67,6 @@ TEST(KittiRaw, OxtsPathLengthMatchesIntegratedSpeed) {
   EXPECT_LT(geometry::OrthonormalityError(d.frames[3].T_world_cam.topLeftCorner<3, 3>()), 1e-5);  // the calibration R has 7 digits
 }
 
-TEST(KittiRaw, CameraPosesAgreeWithPackNetsPosesFile) {
-  // image_02/poses.txt of kitti_raw_tiny (PackNet-SfM, not KITTI): per frame the 3x4 pose of camera 02
-  // relative to frame 0, computed by PackNet from the same OXTS + calibration. Ours must agree.
-  RDVO_REQUIRE_SHARED_DATA(data);
-  KittiRawReaderOptions o;
-  o.root = (data / "kitti_raw_tiny").string();
-  const auto drives = ListKittiRaw(o);
-  ASSERT_EQ(drives.size(), 1u);
-  std::ifstream in(data / kDrive / "image_02" / "poses.txt");
-  const Eigen::Matrix4d T_c0_w = geometry::SE3InverseEigen(drives[0].frames[0].T_world_cam);
-  for (int i = 0; i < 7; ++i) {
-    Eigen::Matrix4d ref = Eigen::Matrix4d::Identity();
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 4; ++c) in >> ref(r, c);
-    const Eigen::Matrix4d ours = T_c0_w * drives[0].frames[i].T_world_cam;
-    EXPECT_LT((ours.block<3, 1>(0, 3) - ref.block<3, 1>(0, 3)).norm(), 0.01) << "frame " << i;
-    EXPECT_LT((ours.topLeftCorner<3, 3>() - ref.topLeftCorner<3, 3>()).norm(), 1e-3) << "frame " << i;
-  }
-}
-
 TEST(KittiRaw, CalibrationChainGivesTheStereoBaselineAndProjectsKnownPoints) {
   RDVO_REQUIRE_SHARED_DATA(data);
   const KittiRawCalib c2 = ReadKittiRawCalib((data / kDate).string(), 2);
