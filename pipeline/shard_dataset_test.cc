@@ -309,5 +309,40 @@ TEST_F(ShardDatasetTest, EqualsThePngsThroughPreprocessing) {
   }
 }
 
+// The synthetic layout also reads as KITTI odometry (P0 = P2, so the camera-0 poses are image_2's).
+TEST_F(ShardDatasetTest, SynthLayoutReadsAsKittiOdometry) {
+  TempDir dir("rdvo-dataset");
+  preprocess::SynthOptions synth;
+  synth.frames = 12;
+  synth.height = 32;
+  synth.width = 96;
+  synth.sequences = 2;
+  synth.turns = true;
+  preprocess::SynthesiseScene(synth, (dir / "raw").string());
+  preprocess::PreprocessOptions options;
+  options.kitti_odom = (dir / "raw").string();
+  options.sequences = {"00", "01"};
+  options.out_dir = (dir / "shards").string();
+  options.seq_len = 5;
+  options.height = 32;
+  options.width = 96;
+  options.progress = false;
+  preprocess::RunPreprocess(options);
+  const ShardDataset dataset((dir / "shards").string());
+  ASSERT_EQ(dataset.size(), 2 * (12 - 4));  // 1 m per frame: every frame is a keyframe
+  const WindowSample last = dataset.Get(dataset.size() - 1);  // sequence 01, frames 7..11
+  const preprocess::SynthScene scene(synth, 1);
+  for (int64_t t = 0; t < 5; ++t) {
+    cv::Mat rgb;
+    scene.Render(static_cast<int>(7 + t), &rgb, nullptr);
+    EXPECT_TRUE(torch::equal(last.images[t], ImageTensor(rgb))) << t;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c)
+        EXPECT_NEAR(last.T_world_cam[t][r][c].item<double>(), scene.T_world_cam()[static_cast<size_t>(7 + t)](r, c), 1e-9);
+  }
+  EXPECT_NEAR(last.K[0][0].item<double>(), scene.K()(0, 0), 1e-4);
+  EXPECT_NEAR(last.K[0][2].item<double>(), scene.K()(0, 2), 1e-4);
+}
+
 }  // namespace
 }  // namespace rdvo::pipeline
