@@ -17,10 +17,10 @@ foreach(t ${RDVO_EVAL_TESTS})
 endforeach()
 
 # rdvo_infer: streaming inference (needs the model and pipeline libraries).
-if(TARGET rdvo_model AND TARGET rdvo_pipeline AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/infer.cc)
+if(TARGET rdvo_model AND TARGET rdvo_pipeline AND TARGET rdvo_preprocess AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/infer.cc)
   add_library(rdvo_infer STATIC infer.cc)
   rdvo_torch_target(rdvo_infer)
-  target_link_libraries(rdvo_infer PUBLIC rdvo_eval rdvo_model rdvo_pipeline opencv_videoio)
+  target_link_libraries(rdvo_infer PUBLIC rdvo_eval rdvo_model rdvo_pipeline rdvo_preprocess opencv_videoio)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/infer_test.cc)
     rdvo_add_test(eval_infer_test SOURCES infer_test.cc TORCH LIBS rdvo_infer LABELS eval TIMEOUT 300)
   endif()

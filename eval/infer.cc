@@ -1,0 +1,350 @@
+#include "eval/infer.h"
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <cstring>
+#include <unistd.h>
+#include <stdexcept>
+
+#include "eval/depth_metrics.h"
+#include "eval/npy.h"
+#include "geometry/pose_io.h"
+#include "geometry/se3.h"
+#include "preprocess/shard.h"
+
+namespace rdvo::eval {
+namespace fs = std::filesystem;
+namespace {
+
+std::string Lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+std::string IndexName(int64_t i) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%06lld", static_cast<long long>(i));
+  return buf;
+}
+
+// KITTI raw "2011-09-26 13:02:25.964389445" -> seconds of the day; a plain number -> itself.
+std::optional<double> ParseTimestamp(const std::string& line) {
+  int y, mo, d, h, mi;
+  double s;
+  if (std::sscanf(line.c_str(), "%d-%d-%d %d:%d:%lf", &y, &mo, &d, &h, &mi, &s) == 6) return h * 3600.0 + mi * 60.0 + s;
+  char* end = nullptr;
+  const double v = std::strtod(line.c_str(), &end);
+  if (end != line.c_str() && std::isfinite(v)) return v;
+  return std::nullopt;
+}
+
+class FolderSource : public FrameSource {
+ public:
+  explicit FolderSource(const fs::path& dir) {
+    for (const auto& e : fs::directory_iterator(dir)) {
+      const std::string ext = Lower(e.path().extension().string());
+      if (e.is_regular_file() && (ext == ".png" || ext == ".jpg" || ext == ".jpeg")) files_.push_back(e.path());
+    }
+    std::sort(files_.begin(), files_.end());
+    if (files_.empty()) throw std::runtime_error(dir.string() + ": no .png/.jpg images in the input folder");
+    // KITTI raw keeps image_02/timestamps.txt beside image_02/data/.
+    for (const fs::path& t : {dir / "timestamps.txt", dir.parent_path() / "timestamps.txt"}) {
+      if (!fs::is_regular_file(t)) continue;
+      std::ifstream in(t);
+      std::string line;
+      std::vector<double> ts;
+      while (std::getline(in, line))
+        if (auto v = ParseTimestamp(line)) ts.push_back(*v);
+      // Frames are named by their index in KITTI raw (0000000042.png): look them up by that index.
+      bool ok = true;
+      for (const auto& f : files_) {
+        char* end = nullptr;
+        const std::string stem = f.stem().string();
+        const long idx = std::strtol(stem.c_str(), &end, 10);
+        if (*end != '\0' || idx < 0 || idx >= static_cast<long>(ts.size())) {
+          ok = false;
+          break;
+        }
+        timestamps_.push_back(ts[idx]);
+      }
+      if (!ok) timestamps_.clear();
+      break;
+    }
+  }
+  bool Next(InputFrame* frame) override {
+    if (next_ >= files_.size()) return false;
+    const fs::path& p = files_[next_];
+    const cv::Mat bgr = cv::imread(p.string(), cv::IMREAD_COLOR);
+    if (bgr.empty()) throw std::runtime_error(p.string() + ": cannot decode image");
+    cv::cvtColor(bgr, frame->rgb, cv::COLOR_BGR2RGB);
+    frame->name = p.stem().string();
+    frame->timestamp = timestamps_.empty() ? std::nullopt : std::optional<double>(timestamps_[next_]);
+    ++next_;
+    return true;
+  }
+
+ private:
+  std::vector<fs::path> files_;
+  std::vector<double> timestamps_;
+  size_t next_ = 0;
+};
+
+class VideoSource : public FrameSource {
+ public:
+  explicit VideoSource(const std::string& path) : path_(path), cap_(path) {
+    if (!cap_.isOpened()) throw std::runtime_error(path + ": cannot open video (cv::VideoCapture)");
+  }
+  bool Next(InputFrame* frame) override {
+    cv::Mat bgr;
+    if (!cap_.read(bgr) || bgr.empty()) {
+      if (index_ == 0) throw std::runtime_error(path_ + ": video has no frames");
+      return false;
+    }
+    if (bgr.channels() == 1) cv::cvtColor(bgr, bgr, cv::COLOR_GRAY2BGR);
+    cv::cvtColor(bgr, frame->rgb, cv::COLOR_BGR2RGB);
+    frame->name = IndexName(index_);
+    const double ms = cap_.get(cv::CAP_PROP_POS_MSEC);
+    frame->timestamp = (std::isfinite(ms) && (ms > 0 || index_ == 0)) ? std::optional<double>(ms / 1000.0) : std::nullopt;
+    ++index_;
+    return true;
+  }
+
+ private:
+  std::string path_;
+  cv::VideoCapture cap_;
+  int64_t index_ = 0;
+};
+
+class ShardSource : public FrameSource {
+ public:
+  ShardSource(const std::string& path, int drive) : reader_(path), drive_(drive) {
+    if (drive < 0 || drive >= static_cast<int>(reader_.drives().size()))
+      throw std::runtime_error(path + ": drive " + std::to_string(drive) + " does not exist (shard has " +
+                               std::to_string(reader_.drives().size()) + ")");
+    if (reader_.drives()[drive].source_index.empty()) throw std::runtime_error(path + ": drive has no frames");
+  }
+  bool Next(InputFrame* frame) override {
+    const auto& d = reader_.drives()[drive_];
+    if (next_ >= static_cast<int64_t>(d.source_index.size())) return false;
+    frame->rgb = reader_.ReadImage(drive_, next_);
+    frame->name = IndexName(d.source_index[next_]);
+    frame->timestamp = next_ < static_cast<int64_t>(d.timestamps.size())
+                           ? std::optional<double>(d.timestamps[next_])
+                           : std::nullopt;
+    ++next_;
+    return true;
+  }
+  std::optional<Eigen::Matrix3d> K() const override { return reader_.drives()[drive_].K; }
+
+ private:
+  preprocess::ShardReader reader_;
+  int drive_;
+  int64_t next_ = 0;
+};
+
+Eigen::Matrix4d PoseVecToEigen(const torch::Tensor& pose_vec, geometry::RotationParam rotation) {
+  const torch::Tensor T = geometry::PoseVecToMatrix(pose_vec.to(torch::kFloat64), rotation).reshape({4, 4}).contiguous();
+  Eigen::Matrix4d out;
+  const double* p = T.data_ptr<double>();
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) out(r, c) = p[4 * r + c];
+  return out;
+}
+
+void WriteTextAtomic(const fs::path& path, const std::string& text) {
+  const fs::path tmp = path.string() + ".tmp." + std::to_string(::getpid());
+  {
+    std::ofstream out(tmp);
+    out << text;
+    if (!out) throw std::runtime_error(path.string() + ": cannot write");
+  }
+  fs::rename(tmp, path);
+}
+
+cv::Mat Preview(const cv::Mat& inv_depth) {
+  std::vector<float> v(inv_depth.begin<float>(), inv_depth.end<float>());
+  std::nth_element(v.begin(), v.begin() + v.size() * 95 / 100, v.end());
+  const double hi = std::max(1e-6f, v[v.size() * 95 / 100]);
+  cv::Mat u8, colour;
+  inv_depth.convertTo(u8, CV_8U, 255.0 / hi);
+  cv::applyColorMap(u8, colour, cv::COLORMAP_MAGMA);
+  return colour;
+}
+
+}  // namespace
+
+std::unique_ptr<FrameSource> OpenFrameSource(const std::string& input, int shard_drive) {
+  if (input.empty()) throw std::invalid_argument("no input given");
+  if (fs::is_directory(input)) return std::make_unique<FolderSource>(input);
+  if (!fs::is_regular_file(input)) throw std::runtime_error(input + ": input does not exist");
+  const std::string ext = Lower(fs::path(input).extension().string());
+  if (ext == ".h5" || ext == ".hdf5") return std::make_unique<ShardSource>(input, shard_drive);
+  return std::make_unique<VideoSource>(input);
+}
+
+Eigen::Matrix3d ReadCalibration(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(path + ": cannot open calibration file");
+  std::string line;
+  int n = 0;
+  while (std::getline(in, line)) {
+    ++n;
+    const size_t colon = line.find(':');
+    std::istringstream ss(colon == std::string::npos ? line : line.substr(colon + 1));
+    std::vector<double> v;
+    double x;
+    while (ss >> x) v.push_back(x);
+    if (!ss.eof()) continue;  // a non-numeric entry (e.g. calib_time)
+    if (v.size() != 9 && v.size() != 12) continue;
+    Eigen::Matrix3d K;
+    const int stride = v.size() == 9 ? 3 : 4;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) K(r, c) = v[r * stride + c];
+    if (!K.allFinite() || !(K(0, 0) > 0) || !(K(1, 1) > 0))
+      throw std::runtime_error(path + ":" + std::to_string(n) + ": focal lengths must be positive and finite");
+    return K;
+  }
+  throw std::runtime_error(path + ": no line with 9 (K) or 12 (P) numbers");
+}
+
+Eigen::Matrix3d ScaleIntrinsics(const Eigen::Matrix3d& K, int width, int height, int new_width, int new_height) {
+  const double sx = static_cast<double>(new_width) / width, sy = static_cast<double>(new_height) / height;
+  Eigen::Matrix3d out = K;
+  out(0, 0) *= sx;
+  out(0, 1) *= sx;
+  out(1, 1) *= sy;
+  out(0, 2) = (K(0, 2) + 0.5) * sx - 0.5;
+  out(1, 2) = (K(1, 2) + 0.5) * sy - 0.5;
+  return out;
+}
+
+torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width) {
+  if (rgb.empty() || rgb.type() != CV_8UC3) throw std::invalid_argument("FrameToTensor: expected a CV_8UC3 image");
+  cv::Mat resized;
+  if (rgb.rows != height || rgb.cols != width)
+    cv::resize(rgb, resized, cv::Size(width, height), 0, 0, cv::INTER_AREA);
+  else
+    resized = rgb;
+  cv::Mat f;
+  resized.convertTo(f, CV_32FC3, 1.0 / 255.0);
+  return torch::from_blob(f.data, {height, width, 3}, torch::kFloat32).permute({2, 0, 1}).unsqueeze(0).clone();
+}
+
+StreamingInference::StreamingInference(model::DepthNet depth, model::PoseNet pose, const model::ModelConfig& config,
+                                       int reset_every)
+    : config_(config), runner_(std::move(depth), std::move(pose)), reset_every_(reset_every) {
+  if (reset_every < 0) throw std::invalid_argument("reset_every must be >= 0");
+}
+
+StreamingInference::Result StreamingInference::Step(const torch::Tensor& frame) {
+  TORCH_CHECK(frame.dim() == 4 && frame.size(0) == 1 && frame.size(1) == 3 && frame.size(2) == config_.height &&
+                  frame.size(3) == config_.width,
+              "StreamingInference::Step: expected frame [1,3,", config_.height, ",", config_.width, "], got ",
+              frame.sizes());
+  torch::NoGradGuard no_grad;
+  if (reset_every_ > 0 && frames_ > 0 && frames_ % reset_every_ == 0) runner_.Reset();
+  const auto out = runner_.Step(frame);
+  Result r;
+  r.inv_depth = out.inv_depth;
+  r.pose_vec = out.pose_vec;
+  r.T_prev_cur = PoseVecToEigen(out.pose_vec, config_.rotation);
+  T_world_cam_ = T_world_cam_ * r.T_prev_cur;  // T_world_t = T_world_{t-1} * T_{t-1}_t
+  r.T_world_cam = T_world_cam_;
+  ++frames_;
+  return r;
+}
+
+void InferOptions::Check() const {
+  if (checkpoint.empty()) throw std::invalid_argument("--checkpoint is required");
+  if (input.empty()) throw std::invalid_argument("--input is required");
+  if (out.empty()) throw std::invalid_argument("--out is required");
+  if (reset_every < 0) throw std::invalid_argument("--reset-every must be >= 0");
+  if (max_frames < 0) throw std::invalid_argument("max_frames must be >= 0");
+}
+
+InferSummary RunInference(const InferOptions& options) {
+  options.Check();
+  model::LoadedModel loaded = model::LoadModel(options.checkpoint);
+  loaded.depth->eval();
+  loaded.pose->eval();
+  const model::ModelConfig cfg = loaded.config;
+  auto source = OpenFrameSource(options.input, options.shard_drive);
+  std::optional<Eigen::Matrix3d> K_src = source->K();
+  if (!options.calib.empty()) K_src = ReadCalibration(options.calib);
+
+  const fs::path out(options.out);
+  fs::create_directories(out / "depth");
+  if (options.write_preview) fs::create_directories(out / "preview");
+  if (options.write_npy) fs::create_directories(out / "npy");
+
+  StreamingInference stream(loaded.depth, loaded.pose, cfg, options.reset_every);
+  InferSummary summary;
+  std::optional<cv::Size> src_size;
+  bool all_timestamps = true;
+  double infer_seconds = 0;
+  InputFrame frame;
+  while ((options.max_frames == 0 || summary.frames < options.max_frames) && source->Next(&frame)) {
+    if (!src_size) src_size = frame.rgb.size();
+    const torch::Tensor x = FrameToTensor(frame.rgb, cfg.height, cfg.width);
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto r = stream.Step(x);
+    infer_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const torch::Tensor xi = r.inv_depth.reshape({cfg.height, cfg.width}).to(torch::kFloat32).contiguous();
+    cv::Mat inv(cfg.height, cfg.width, CV_32F);
+    std::memcpy(inv.data, xi.data_ptr<float>(), sizeof(float) * cfg.height * cfg.width);
+    cv::Mat depth;
+    cv::divide(1.0, inv, depth, CV_32F);
+    WriteDepthPng((out / "depth" / (frame.name + ".png")).string(), depth);
+    if (options.write_npy) WriteNpyImage((out / "npy" / (frame.name + ".npy")).string(), depth);
+    if (options.write_preview) {
+      const fs::path p = out / "preview" / (frame.name + ".png");
+      const fs::path tmp = out / "preview" / (".tmp." + frame.name + ".png");
+      if (!cv::imwrite(tmp.string(), Preview(inv))) throw std::runtime_error(p.string() + ": cannot write preview");
+      fs::rename(tmp, p);
+    }
+    summary.names.push_back(frame.name);
+    summary.T_world_cam.push_back(r.T_world_cam);
+    all_timestamps = all_timestamps && frame.timestamp.has_value();
+    summary.timestamps.push_back(frame.timestamp.value_or(static_cast<double>(summary.frames)));
+    ++summary.frames;
+  }
+  if (summary.frames == 0) throw std::runtime_error(options.input + ": no frames");
+  if (!all_timestamps)  // mixed or unknown: use frame indices
+    for (size_t i = 0; i < summary.timestamps.size(); ++i) summary.timestamps[i] = static_cast<double>(i);
+  summary.seconds = infer_seconds;
+  summary.frames_per_second = infer_seconds > 0 ? summary.frames / infer_seconds : 0;
+
+  geometry::WritePosesKitti((out / "poses_kitti.txt").string(), summary.T_world_cam);
+  geometry::WritePosesTum((out / "poses_tum.txt").string(), summary.T_world_cam, summary.timestamps);
+  nlohmann::json info;
+  if (K_src) {
+    const Eigen::Matrix3d K = ScaleIntrinsics(*K_src, src_size->width, src_size->height, cfg.width, cfg.height);
+    std::ostringstream ss;
+    ss.precision(17);
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) ss << K(r, c) << (r == 2 && c == 2 ? "\n" : " ");
+    WriteTextAtomic(out / "calib.txt", ss.str());
+    info["K"] = {K(0, 0), K(1, 1), K(0, 2), K(1, 2)};
+  }
+  info["model"] = cfg.ToJson();
+  info["checkpoint"] = options.checkpoint;
+  info["input"] = options.input;
+  info["frames"] = summary.frames;
+  info["reset_every"] = options.reset_every;
+  info["timestamps_from_source"] = all_timestamps;
+  info["frames_per_second"] = summary.frames_per_second;
+  info["source_size"] = {src_size->width, src_size->height};
+  WriteTextAtomic(out / "infer.json", info.dump(2) + "\n");
+  return summary;
+}
+
+}  // namespace rdvo::eval

@@ -1,0 +1,101 @@
+// Streaming inference: frames of any length through DepthNet + PoseNet carrying both nets' ConvLSTM states
+// (model::SequenceRunner), resized to the checkpoint's input size. Writes depth PNG16 (metres * 256),
+// colour-mapped previews, optional float32 .npy, and the trajectory chained from the pose net's
+// P_{t->t-1} = T_{t-1}_t:  T_world_cam[t] = T_world_cam[t-1] * T_{t-1}_t,  T_world_cam[0] = I.
+// With reset_every = N the states restart every N frames (window-size ablation); the first frame after a
+// reset has no previous view, so its relative pose is identity (the chain continues from the last pose).
+#pragma once
+
+#include <opencv2/core/mat.hpp>
+#include <torch/types.h>
+
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "model/checkpoint.h"
+#include "model/sequence.h"
+
+namespace rdvo::eval {
+
+struct InputFrame {
+  cv::Mat rgb;                      // CV_8UC3, RGB order, source resolution
+  std::string name;                 // output file stem (source stem for image folders, else %06d)
+  std::optional<double> timestamp;  // seconds, when the source knows it
+};
+
+// Image folder (sorted *.png / *.jpg), video file (cv::VideoCapture) or HDF5 shard (*.h5 / *.hdf5: one drive).
+class FrameSource {
+ public:
+  virtual ~FrameSource() = default;
+  virtual bool Next(InputFrame* frame) = 0;
+  // Intrinsics at the source resolution, when the source carries them (shards).
+  virtual std::optional<Eigen::Matrix3d> K() const { return std::nullopt; }
+};
+// Throws std::runtime_error naming the path when it does not exist, cannot be opened or holds no frames.
+std::unique_ptr<FrameSource> OpenFrameSource(const std::string& input, int shard_drive = 0);
+
+// Reads a calibration file: a 3x3 K (9 numbers) or a 3x4 projection P (12 numbers), optionally prefixed by a
+// "KEY:" label, from the first line holding one of them (KITTI calib.txt P0, calib_cam_to_cam P_rect_02).
+Eigen::Matrix3d ReadCalibration(const std::string& path);
+// K at (width, height) -> K at (new_width, new_height), pixel centres at integers (see geometry/camera.h).
+Eigen::Matrix3d ScaleIntrinsics(const Eigen::Matrix3d& K, int width, int height, int new_width, int new_height);
+
+// RGB CV_8UC3 (any size) -> [1, 3, height, width] float in [0, 1] (bilinear resize).
+torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width);
+
+class StreamingInference {
+ public:
+  StreamingInference(model::DepthNet depth, model::PoseNet pose, const model::ModelConfig& config,
+                     int reset_every = 0);
+
+  struct Result {
+    torch::Tensor inv_depth;      // [1, 1, H, W] at the network resolution
+    torch::Tensor pose_vec;       // [1, 6] P_{t->t-1}
+    Eigen::Matrix4d T_prev_cur;   // T_{t-1}_t
+    Eigen::Matrix4d T_world_cam;  // chained
+  };
+  // frame [1, 3, H, W] at the network resolution.
+  Result Step(const torch::Tensor& frame);
+  int64_t frames() const { return frames_; }
+
+ private:
+  model::ModelConfig config_;
+  model::SequenceRunner runner_;
+  int reset_every_ = 0;
+  int64_t frames_ = 0;
+  Eigen::Matrix4d T_world_cam_ = Eigen::Matrix4d::Identity();
+};
+
+struct InferOptions {
+  std::string checkpoint;  // model checkpoint directory
+  std::string input;       // image folder | video | shard
+  std::string out;         // output folder (created)
+  std::string calib;       // optional K / P file for the source resolution
+  int reset_every = 0;     // 0 = never
+  bool write_npy = false;
+  bool write_preview = true;
+  int64_t max_frames = 0;  // 0 = all
+  int shard_drive = 0;
+
+  void Check() const;
+};
+
+struct InferSummary {
+  int64_t frames = 0;
+  double seconds = 0, frames_per_second = 0;
+  std::vector<std::string> names;
+  std::vector<Eigen::Matrix4d> T_world_cam;
+  std::vector<double> timestamps;
+};
+
+// Writes out/depth/<name>.png, out/preview/<name>.png, [out/npy/<name>.npy (float32 metres)],
+// out/poses_kitti.txt, out/poses_tum.txt, out/calib.txt (K at the network resolution, when known) and
+// out/infer.json (config, frames, fps).
+InferSummary RunInference(const InferOptions& options);
+
+}  // namespace rdvo::eval

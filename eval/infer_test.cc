@@ -1,0 +1,178 @@
+// Streaming inference: carried state == RunSequence, --reset-every == separate runs, written depth PNG16
+// read back == prediction to 1/256 m, trajectories chained from P_{t->t-1} and round-tripping KITTI/TUM.
+#include "eval/infer.h"
+
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+#include <torch/torch.h>
+
+#include <fstream>
+#include <random>
+
+#include "eval/depth_metrics.h"
+#include "eval/npy.h"
+#include "geometry/pose_io.h"
+#include "geometry/se3.h"
+#include "tests/test_util.h"
+
+namespace rdvo::eval {
+namespace {
+
+using rdvo::testing::TempDir;
+
+model::ModelConfig TinyConfig() {
+  model::ModelConfig c = model::ModelConfig::Preset("tiny");
+  return c;
+}
+
+// A random checkpoint (tiny preset) saved and loaded back, in eval mode.
+model::LoadedModel MakeModel(const std::filesystem::path& dir) {
+  torch::manual_seed(3);
+  const model::ModelConfig c = TinyConfig();
+  model::DepthNet depth(c);
+  model::PoseNet pose(c);
+  model::SaveModel(dir.string(), c, depth, pose);
+  return model::LoadModel(dir.string());
+}
+
+torch::Tensor RandomFrames(int64_t T, const model::ModelConfig& c) {
+  torch::manual_seed(11);
+  // Smooth-ish content so that the nets see structure, in [0, 1].
+  return torch::rand({1, T, 3, c.height, c.width});
+}
+
+class InferTest : public ::testing::Test {
+ protected:
+  void SetUp() override { torch::set_num_threads(1); }
+};
+
+TEST_F(InferTest, StreamEqualsSequenceWithCarriedState) {
+  TempDir tmp("infer");
+  auto m = MakeModel(tmp / "ckpt");
+  const auto images = RandomFrames(30, m.config);
+  torch::NoGradGuard ng;
+  const model::SequenceOutput ref = model::RunSequence(m.depth, m.pose, images);
+  StreamingInference stream(m.depth, m.pose, m.config);
+  Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
+  double max_depth_diff = 0, max_pose_diff = 0;
+  for (int64_t t = 0; t < 30; ++t) {
+    const auto r = stream.Step(images.select(1, t));
+    max_depth_diff = std::max(max_depth_diff, (r.inv_depth - ref.inv_depth.select(1, t)).abs().max().item<double>());
+    max_pose_diff = std::max(max_pose_diff, (r.pose_vec - ref.pose_vec.select(1, t)).abs().max().item<double>());
+    // Chain T_world_t = T_world_{t-1} * T_{t-1}_t with T_{t-1}_t = PoseVecToMatrix(P_{t->t-1}).
+    const torch::Tensor P = geometry::PoseVecToMatrix(ref.pose_vec.select(1, t).to(torch::kFloat64), m.config.rotation);
+    Eigen::Matrix4d Pe;
+    for (int a = 0; a < 4; ++a)
+      for (int b = 0; b < 4; ++b) Pe(a, b) = P[0][a][b].item<double>();
+    T = T * Pe;
+    EXPECT_LT((r.T_world_cam - T).norm(), 1e-5) << t;
+  }
+  EXPECT_LT(max_depth_diff, 1e-5);
+  EXPECT_LT(max_pose_diff, 1e-6);
+  // The state matters: frame 29 alone (fresh state) gives a different depth.
+  StreamingInference fresh(m.depth, m.pose, m.config);
+  const auto alone = fresh.Step(images.select(1, 29));
+  EXPECT_GT((alone.inv_depth - ref.inv_depth.select(1, 29)).abs().max().item<double>(), 1e-4);
+  EXPECT_EQ(ref.pose_vec.select(1, 0).abs().max().item<double>(), 0.0);
+}
+
+TEST_F(InferTest, ResetEveryEqualsSeparateRuns) {
+  TempDir tmp("infer");
+  auto m = MakeModel(tmp / "ckpt");
+  const auto images = RandomFrames(30, m.config);
+  torch::NoGradGuard ng;
+  StreamingInference stream(m.depth, m.pose, m.config, /*reset_every=*/10);
+  std::vector<torch::Tensor> depth, pose;
+  for (int64_t t = 0; t < 30; ++t) {
+    const auto r = stream.Step(images.select(1, t));
+    depth.push_back(r.inv_depth);
+    pose.push_back(r.pose_vec);
+  }
+  for (int k = 0; k < 3; ++k) {
+    const auto ref = model::RunSequence(m.depth, m.pose, images.slice(1, 10 * k, 10 * k + 10));
+    for (int t = 0; t < 10; ++t) {
+      EXPECT_LT((depth[10 * k + t] - ref.inv_depth.select(1, t)).abs().max().item<double>(), 1e-5) << k << " " << t;
+      EXPECT_LT((pose[10 * k + t] - ref.pose_vec.select(1, t)).abs().max().item<double>(), 1e-6) << k << " " << t;
+    }
+  }
+  EXPECT_EQ(pose[10].abs().max().item<double>(), 0.0);  // first frame after a reset: identity
+  EXPECT_GT(pose[9].abs().max().item<double>(), 0.0);
+}
+
+TEST_F(InferTest, RunInferenceWritesDepthAndTrajectories) {
+  TempDir tmp("infer");
+  MakeModel(tmp / "ckpt");
+  const auto c = TinyConfig();
+  std::filesystem::create_directories(tmp / "images");
+  std::mt19937 rng(5);
+  for (int i = 0; i < 12; ++i) {
+    cv::Mat bgr(75, 248, CV_8UC3);  // not the network size: resized
+    cv::randu(bgr, 0, 255);
+    char name[32];
+    std::snprintf(name, sizeof(name), "%010d.png", i);
+    cv::imwrite((tmp / "images" / name).string(), bgr);
+  }
+  {
+    std::ofstream(tmp / "calib.txt") << "P0: 500 0 123.5 0 0 500 37 0 0 0 1 0\n";
+  }
+  InferOptions o;
+  o.checkpoint = (tmp / "ckpt").string();
+  o.input = (tmp / "images").string();
+  o.out = (tmp / "out").string();
+  o.calib = (tmp / "calib.txt").string();
+  o.write_npy = true;
+  const InferSummary s = RunInference(o);
+  ASSERT_EQ(s.frames, 12);
+  EXPECT_GT(s.frames_per_second, 0);
+  for (const auto& name : s.names) {
+    const cv::Mat png = ReadDepthFile((tmp / "out" / "depth" / (name + ".png")).string());
+    const cv::Mat npy = ReadNpyImage((tmp / "out" / "npy" / (name + ".npy")).string());
+    ASSERT_EQ(png.rows, c.height);
+    ASSERT_EQ(png.cols, c.width);
+    EXPECT_LE(cv::norm(png, npy, cv::NORM_INF), 0.5 / 256 + 1e-4) << name;  // PNG16 quantisation
+    EXPECT_TRUE(std::filesystem::exists(tmp / "out" / "preview" / (name + ".png")));
+  }
+  EXPECT_EQ(s.names.front(), "0000000000");
+  const auto kitti = geometry::ReadPoseFile((tmp / "out" / "poses_kitti.txt").string());
+  const auto tum = geometry::ReadPoseFile((tmp / "out" / "poses_tum.txt").string());
+  EXPECT_EQ(kitti.format, geometry::PoseFormat::kKitti);
+  EXPECT_EQ(tum.format, geometry::PoseFormat::kTum);
+  ASSERT_EQ(kitti.size(), 12u);
+  ASSERT_EQ(tum.size(), 12u);
+  for (size_t i = 0; i < 12; ++i) {
+    EXPECT_EQ((kitti.T_world_cam[i] - s.T_world_cam[i]).norm(), 0.0) << i;
+    EXPECT_LT((tum.T_world_cam[i] - s.T_world_cam[i]).norm(), 1e-9) << i;
+    EXPECT_EQ(tum.timestamps[i], static_cast<double>(i));  // no source timestamps: frame index
+  }
+  EXPECT_EQ((kitti.T_world_cam[0] - Eigen::Matrix4d::Identity()).norm(), 0.0);
+  // K scaled from 248 x 75 to the network size: fx * 104/248, cx' = (cx + 0.5) * sx - 0.5.
+  std::ifstream calib(tmp / "out" / "calib.txt");
+  double K[9];
+  for (double& k : K) calib >> k;
+  EXPECT_NEAR(K[0], 500.0 * c.width / 248, 1e-9);
+  EXPECT_NEAR(K[2], (123.5 + 0.5) * c.width / 248 - 0.5, 1e-9);
+  EXPECT_NEAR(K[5], (37 + 0.5) * c.height / 75.0 - 0.5, 1e-9);
+
+  // Bad input: one clear error.
+  o.input = (tmp / "nothing").string();
+  try {
+    RunInference(o);
+    ADD_FAILURE();
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("input does not exist"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(InferTest, ReadCalibrationFormats) {
+  TempDir tmp("infer");
+  std::ofstream(tmp / "k.txt") << "718.856 0 607.1928 0 718.856 185.2157 0 0 1\n";
+  EXPECT_DOUBLE_EQ(ReadCalibration((tmp / "k.txt").string())(0, 2), 607.1928);
+  std::ofstream(tmp / "cam.txt") << "calib_time: 09-Jan-2012 13:57:47\nP_rect_02: 7.215377e+02 0 6.095593e+02 "
+                                    "4.485728e+01 0 7.215377e+02 1.728540e+02 2.163791e-01 0 0 1 2.745884e-03\n";
+  EXPECT_DOUBLE_EQ(ReadCalibration((tmp / "cam.txt").string())(1, 2), 1.728540e+02);
+  std::ofstream(tmp / "bad.txt") << "1 2 3\n";
+  EXPECT_THROW(ReadCalibration((tmp / "bad.txt").string()), std::runtime_error);
+}
+
+}  // namespace
+}  // namespace rdvo::eval
