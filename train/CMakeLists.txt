@@ -2,7 +2,7 @@
 # Targets of other folders are linked only when they exist, so the tree always configures.
 file(GLOB RDVO_TRAIN_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 list(FILTER RDVO_TRAIN_SOURCES EXCLUDE REGEX ".*_test\\.cc$")
-list(FILTER RDVO_TRAIN_SOURCES EXCLUDE REGEX ".*/test_scene\\.cc$")
+list(FILTER RDVO_TRAIN_SOURCES EXCLUDE REGEX ".*/(test_scene|bench_train)\\.cc$")
 
 set(RDVO_TRAIN_DEPS "")
 foreach(lib rdvo_model rdvo_pipeline rdvo_geometry rdvo_eval)
@@ -25,6 +25,11 @@ endif()
 add_library(rdvo_train STATIC ${RDVO_TRAIN_SOURCES})
 rdvo_torch_target(rdvo_train)
 target_link_libraries(rdvo_train PUBLIC ${RDVO_TRAIN_DEPS} MPI::MPI_C nlohmann_json::nlohmann_json)
+# C API only: keep OpenMPI's deprecated C++ bindings (and their link deps) out of C++ includes of mpi.h.
+target_compile_definitions(rdvo_train PUBLIC OMPI_SKIP_MPICXX=1 MPICH_SKIP_MPICXX=1)
+if(TARGET rdvo_preprocess)
+  target_link_libraries(rdvo_train PUBLIC rdvo_preprocess)
+endif()
 if(TARGET rdvo_eval)
   target_compile_definitions(rdvo_train PUBLIC RDVO_HAVE_EVAL=1)
 endif()
@@ -67,6 +72,10 @@ if(RDVO_TRAIN_FULL)
     LABELS "train;slow" TIMEOUT 600)
   rdvo_add_test(train_trainer_test SOURCES trainer_test.cc TORCH LIBS rdvo_train rdvo_train_testing
     LABELS train TIMEOUT 400)
+  # Benchmark (not a test): bench/train.sh runs it under mpirun -np 1 and 2.
+  add_executable(rdvo_train_bench bench_train.cc)
+  rdvo_torch_target(rdvo_train_bench)
+  target_link_libraries(rdvo_train_bench PRIVATE rdvo_train rdvo_train_testing)
   rdvo_add_mpi_test(train_trainer_mpi_test SOURCES trainer_mpi_test.cc
     LIBS rdvo_train rdvo_train_testing TIMEOUT 300)
 endif()

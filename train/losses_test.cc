@@ -187,7 +187,7 @@ TEST_F(LossesTest, ComputeLossesCombinesTermsWithWeights) {
   EXPECT_EQ(U.terms.count("depth_l1"), 0u);
   EXPECT_GT(U.terms.at("smoothness").item<double>(), 0.0);
   // fb consistency detects a wrong bw pose.
-  const auto Pb_bad = P_bw.clone();
+  auto Pb_bad = P_bw.clone();
   Pb_bad.index_put_({0, torch::indexing::Slice(1), 2, 3}, 0.0);
   const auto B = ComputeLosses(images, xi, P_fw, xi.flip({1}), Pb_bad, K, {}, opt);
   EXPECT_GT(B.terms.at("fb_consistency").item<double>(), 5 * U.terms.at("fb_consistency").item<double>() + 0.05);
