@@ -1,6 +1,6 @@
 # The single `rdvo` binary. Subcommands are the cmd_*.cc files (each registers itself).
 file(GLOB RDVO_CMD_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.cc)
-add_executable(rdvo main.cc common_flags.cc ${RDVO_CMD_SOURCES})
+add_executable(rdvo main.cc common_flags.cc shared_flags.cc ${RDVO_CMD_SOURCES})
 rdvo_torch_target(rdvo)
 # Every library folder exports its target; link whichever exist.
 foreach(lib rdvo_geometry rdvo_model rdvo_preprocess rdvo_pipeline rdvo_eval rdvo_infer rdvo_train)

@@ -22,17 +22,19 @@
 
 #include "apps/command.h"
 
-DEFINE_string(out, "demo_out", "Output folder of the demo (report.md, data, run, predictions)");
-DEFINE_string(kitti_raw, "", "Run the demo on a KITTI raw root instead of the synthetic scene");
-DEFINE_string(kitti_odom, "", "Run the demo on a KITTI odometry root instead of the synthetic scene");
+// Shared (apps/shared_flags.cc): --out (default demo_out), --kitti-raw / --kitti-odom (run the demo on
+// real data instead of the synthetic scene), --config (default tiny), --mode (default supervised).
+DECLARE_string(out);
+DECLARE_string(kitti_raw);
+DECLARE_string(kitti_odom);
+DECLARE_string(config);
+DECLARE_string(mode);
 DEFINE_string(demo_sequences, "00", "With --kitti-odom: the sequences to train on (the last one is also inferred)");
-DEFINE_string(config, "tiny", "Model config for the demo's training (tiny | small | paper | official)");
 DEFINE_int32(ranks, 2, "MPI ranks for the demo's training");
 DEFINE_int32(train_steps, 300, "Training steps of the demo");
 DEFINE_int32(synth_frames, 160, "Frames per synthetic sequence");
 DEFINE_int32(demo_height, 32, "Image height of the demo's shards (the tiny config's input)");
 DEFINE_int32(demo_width, 104, "Image width of the demo's shards (the tiny config's input)");
-DEFINE_string(mode, "supervised", "Training mode of the demo (supervised | unsupervised)");
 
 namespace fs = std::filesystem;
 
@@ -154,6 +156,9 @@ void WriteReport(const fs::path& out, const DemoRunner& runner, const std::strin
 }
 
 int Run(int argc, char** argv) {
+  if (FLAGS_out.empty()) FLAGS_out = "demo_out";
+  if (FLAGS_config.empty()) FLAGS_config = "tiny";
+  if (FLAGS_mode.empty()) FLAGS_mode = "supervised";
   if (!FLAGS_kitti_raw.empty() && !FLAGS_kitti_odom.empty())
     LOG(FATAL) << "rdvo demo: give at most one of --kitti-raw and --kitti-odom";
   if (FLAGS_ranks < 1) LOG(FATAL) << "rdvo demo: --ranks must be >= 1 (got " << FLAGS_ranks << ")";
@@ -170,11 +175,11 @@ int Run(int argc, char** argv) {
   if (FLAGS_kitti_odom.empty() && FLAGS_kitti_raw.empty()) {
     data_desc = "synthetic scene from `rdvo synth` (sequences 00-01 train, 02 held out)";
     runner.Add("synthesise scene",
-               rdvo + " synth --out " + Quote((out / "synth").string()) + " --sequences 3 --frames " +
+               rdvo + " synth --out " + Quote((out / "synth").string()) + " --num-sequences 3 --frames " +
                    std::to_string(FLAGS_synth_frames) + " --seed 7 --stops --turns",
                1);
     runner.Add("preprocess", rdvo + " preprocess --kitti-odom " + Quote((out / "synth").string()) +
-                                 " --sequences 00,01 --with-depth --out " + shards + size + " --min-baseline 0.3 --seq-len 10",
+                                 " --sequences 00,01 --out " + shards + size + " --min-baseline 0.3 --seq-len 10",
                1);
     infer_input = (out / "synth" / "sequences" / "02" / "image_2").string();
     gt_depth = (out / "synth" / "sequences" / "02" / "depth").string();
@@ -199,10 +204,11 @@ int Run(int argc, char** argv) {
              "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun -np " +
                  std::to_string(FLAGS_ranks) + " --oversubscribe --bind-to none " + rdvo + " train --data " +
                  shards + " --out " + run + " --config " + FLAGS_config + " --mode " + FLAGS_mode +
-                 " --steps " + std::to_string(FLAGS_train_steps) + " --threads " +
+                 " --max-steps " + std::to_string(FLAGS_train_steps) + " --epochs 100000 --threads " +
                  std::to_string(threads_per_rank),
              12);
-  const std::string ckpt = Quote((out / "run" / "checkpoint").string());
+  // The trainer names its newest checkpoint directory in RUN/latest.
+  const std::string ckpt = "\"" + (out / "run").string() + "/$(cat " + Quote((out / "run" / "latest").string()) + ")\"";
   runner.Add("inspect checkpoint", rdvo + " inspect " + ckpt, 0.2);
   const std::string pred = Quote((out / "pred").string());
   runner.Add("infer", rdvo + " infer --checkpoint " + ckpt + " --input " + Quote(infer_input) + " --out " + pred, 1);
@@ -213,7 +219,7 @@ int Run(int argc, char** argv) {
                0.3);
   if (!gt_poses.empty())
     runner.Add("evaluate odometry", rdvo + " eval-odom --gt " + Quote(gt_poses) + " --pred " +
-                                        Quote((out / "pred" / "trajectory_kitti.txt").string()) +
+                                        Quote((out / "pred" / "poses_kitti.txt").string()) +
                                         " --align 7dof --plot " + Quote((out / "odom_plots").string()),
                0.3);
   const bool ok = runner.RunAll();

@@ -8,8 +8,8 @@
 #include "apps/command.h"
 #include "eval/depth_metrics.h"
 
-DEFINE_string(pred, "", "Folder of predicted depth (*.png uint16 metres*256 or *.npy float32 metres)");
-DEFINE_string(gt, "", "Folder of ground-truth depth, files matched to --pred by name (0 = no value)");
+DECLARE_string(pred);  // shared (apps/shared_flags.cc): folder of predicted depth (*.png uint16 m*256 or *.npy)
+DECLARE_string(gt);    // shared: folder of ground-truth depth, files matched to --pred by name (0 = no value)
 DEFINE_string(crop, "garg", "Evaluation crop: garg | eigen | none");
 DEFINE_double(min_depth, 1e-3, "Valid ground truth: min-depth < gt < max-depth; predictions clamped to it");
 DEFINE_bool(median_scaling, false, "Scale each prediction by median(gt)/median(pred) (unsupervised models)");
@@ -29,7 +29,7 @@ int Run(int argc, char** argv) {
     options.crop = eval::ParseDepthCrop(FLAGS_crop);
     options.min_depth = FLAGS_min_depth;
     // The flag is shared with other subcommands (different default): use 80 m unless given explicitly.
-    options.max_depth = gflags::GetCommandLineFlagInfoOrDie("max_depth").is_default ? 80.0 : FLAGS_max_depth;
+    options.max_depth = FLAGS_max_depth > 0 ? FLAGS_max_depth : 80.0;
     options.median_scaling = FLAGS_median_scaling;
     options.Check();
     const eval::DepthSummary s = eval::EvaluateDepthFolders(FLAGS_pred, FLAGS_gt, options);

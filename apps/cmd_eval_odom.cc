@@ -14,8 +14,8 @@
 #include "eval/plot.h"
 #include "geometry/pose_io.h"
 
-DEFINE_string(gt, "", "Ground-truth pose file(s), comma-separated (KITTI 12 / KITTI 13 with frame index / TUM)");
-DEFINE_string(pred, "", "Predicted pose file(s), comma-separated, one per --gt file");
+DECLARE_string(gt);    // shared: ground-truth pose file(s), comma-separated (KITTI 12 / KITTI 13 / TUM)
+DECLARE_string(pred);  // shared: predicted pose file(s), comma-separated, one per --gt file
 DEFINE_string(seq, "", "Comma-separated sequence labels (default: the --gt file names without extension)");
 DEFINE_string(align, "none", "Alignment of the prediction: none | scale | 6dof | 7dof (Umeyama)");
 DEFINE_string(gt_format, "auto", "Format of --gt: auto | kitti | kitti13 | tum");

@@ -9,7 +9,7 @@
 #include "apps/command.h"
 #include "preprocess/inspect.h"
 
-DEFINE_bool(json, false, "Print JSON instead of text");
+DECLARE_bool(json);  // shared (apps/shared_flags.cc)
 DEFINE_bool(verify, false, "Read every dataset and check all checksums");
 DEFINE_int64(dump_window, -1, "Write window i (over all drives in order) as a PNG strip with depth into --out");
 DECLARE_string(out);  // --out DIR for --dump-window (defined once elsewhere in the binary)

@@ -13,8 +13,7 @@
 DEFINE_string(drives, "", "KITTI raw: comma-separated drives (folder names, <date>/<folder> or 4-digit numbers); empty = all");
 DEFINE_string(camera, "02", "Camera: KITTI raw 02|03|both; KITTI odometry 2|3|both (also 0|1)");
 DEFINE_string(depth_source, "auto", "KITTI raw depth GT: auto (velodyne .bin, else PackNet .npz, else none)|velodyne|npz|none");
-DEFINE_string(odom_sequences, "", "KITTI odometry: comma-separated sequences (e.g. 00,01); empty = all "
-              "(named so because rdvo synth owns an integer --sequences)");
+DEFINE_string(sequences, "", "KITTI odometry: comma-separated sequences (e.g. 00,01); empty = all");
 DEFINE_string(images, "", "Plain folder of images named by frame number (grayscale is replicated to RGB)");
 DEFINE_string(calib, "", "Plain folder: calib file (KITTI calib.txt with or without P0: keys, a P_rect line or fx fy cx cy)");
 DEFINE_int32(calib_row, 0, "Plain folder: which camera line of --calib the images come from (poses are of line 0's camera)");
@@ -87,7 +86,7 @@ int Run(int argc, char** argv) {
     o.drives = SplitList(FLAGS_drives);
     o.depth_source = FLAGS_depth_source;
     o.kitti_odom = FLAGS_kitti_odom;
-    o.sequences = SplitList(FLAGS_odom_sequences);
+    o.sequences = SplitList(FLAGS_sequences);
     if (!o.kitti_raw.empty()) o.raw_cameras = ParseCameras(FLAGS_camera, true);
     if (!o.kitti_odom.empty()) o.odom_cameras = ParseCameras(FLAGS_camera == "02" ? "2" : FLAGS_camera, false);
     o.folder.images = FLAGS_images;
@@ -128,7 +127,7 @@ int Run(int argc, char** argv) {
 
 RDVO_REGISTER_COMMAND("preprocess", "Read KITTI raw/odometry/image folders, select 0.3 m keyframes, write HDF5 shards",
                       "rdvo preprocess (--kitti-raw ROOT [--drives LIST] [--camera 02|03|both] | --kitti-odom ROOT "
-                      "[--odom-sequences 00,01] | --images DIR --calib FILE [--poses FILE] [--depth DIR]) --out DIR "
+                      "[--sequences 00,01] | --images DIR --calib FILE [--poses FILE] [--depth DIR]) --out DIR "
                       "[--min-baseline 0.3] [--seq-len 10] [--stride 1] [--height 128 --width 416] [--jobs N] "
                       "[--task-index i --task-count n] | --merge-manifests --out DIR",
                       Run);

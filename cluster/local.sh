@@ -31,7 +31,7 @@ if [ ! -f "$out/shards/manifest.json" ]; then
   "$RDVO_BIN" preprocess --merge-manifests --out "$out/shards"
 fi
 resume=()
-[ -f "$out/train/checkpoint/trainer_state.json" ] && resume=(--resume)
+[ -f "$out/train/latest" ] && resume=(--resume "$out/train")
 # shellcheck disable=SC2086
 mpirun -np "$ranks" --oversubscribe --bind-to none -x OMP_NUM_THREADS \
   "$RDVO_BIN" train --data "$out/shards" --out "$out/train" --threads "$threads" $train_args "${resume[@]}" &

@@ -25,9 +25,9 @@ wait_job() {  # wait_job ID TIMEOUT_S: until the job has left the queue; fails o
   done
 }
 
-"$RDVO_BIN" synth --out "$work/synth" --sequences 2 --frames 40 --height 32 --width 104 --seed 3 >/dev/null
+"$RDVO_BIN" synth --out "$work/synth" --num-sequences 2 --frames 40 --height 32 --width 104 --seed 3 >/dev/null
 export RDVO_OUT=$work/shards
-export RDVO_PREPROCESS_ARGS="--kitti-odom $work/synth --sequences 00,01 --height 32 --width 104 --seq-len 5 --with-depth"
+export RDVO_PREPROCESS_ARGS="--kitti-odom $work/synth --sequences 00,01 --height 32 --width 104 --seq-len 5"
 read -r array_id merge_id < <(bash "$here/slurm/submit_preprocess.sh" 2 --chdir "$work")
 echo "preprocess array $array_id, merge $merge_id"
 wait_job "$array_id" 300
@@ -39,18 +39,19 @@ n_shards=$(grep -c '"path"' "$work/shards/manifest.json" || true)
 echo "ok: manifest with $n_shards shards"
 
 export RDVO_DATA=$work/shards RDVO_OUT=$work/run
-export RDVO_TRAIN_ARGS="--config tiny --mode supervised --steps 400 --ckpt-every 5 --seq-len 5"
+export RDVO_TRAIN_ARGS="--config tiny --mode supervised --max-steps 400 --epochs 1000 --ckpt-every 5"
 train_id=$(sbatch --parsable --chdir "$work" "$here/slurm/train.sbatch")
 # Preempt once the first periodic checkpoint exists (well before step 400).
 t=0
-until [ -f "$work/run/checkpoint/trainer_state.json" ]; do
+until [ -f "$work/run/latest" ]; do
   sleep 1; t=$((t + 1)); [ $t -lt 240 ] || { echo "FAIL: no checkpoint within 240s"; cat rdvo-train-*.out; exit 1; }
 done
 scancel --batch --signal=TERM "$train_id"
 wait_job "$train_id" 900
 cat rdvo-train-*.out
 grep -q "preempted; checkpoint written, requeueing" rdvo-train-*.out || { echo "FAIL: the job did not requeue on SIGTERM"; exit 1; }
-step=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["step"])' "$work/run/checkpoint/trainer_state.json")
+ckpt=$work/run/$(cat "$work/run/latest")
+step=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["global_step"])' "$ckpt/trainer_state.json")
 [ "$step" = 400 ] || { echo "FAIL: final checkpoint at step $step, expected 400"; exit 1; }
 echo "ok: preempted, requeued, resumed to step $step"
 echo "PASS"

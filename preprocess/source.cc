@@ -224,6 +224,17 @@ std::vector<DriveSource> ListKittiOdom(const KittiOdomReaderOptions& options) {
       if (!times.empty() && times.size() != images.size())
         throw std::runtime_error((seq_dir / "times.txt").string() + ": " + std::to_string(times.size()) +
                                  " lines but " + image_dir.string() + " has " + std::to_string(images.size()) + " images");
+      // Optional dense depth GT for the left colour camera: sequences/NN/depth/*.png (uint16 metres*256),
+      // the layout `rdvo synth` writes. Not part of KITTI odometry itself.
+      std::vector<std::pair<int64_t, std::string>> depth_files;
+      if (camera == 2 && fs::is_directory(seq_dir / "depth")) {
+        depth_files = ListIndexedImages((seq_dir / "depth").string());
+        if (depth_files.size() != images.size())
+          throw std::runtime_error((seq_dir / "depth").string() + " has " + std::to_string(depth_files.size()) +
+                                   " depth maps but " + image_dir.string() + " has " +
+                                   std::to_string(images.size()) + " images");
+        d.depth_kind = DepthKind::kPng16;
+      }
       for (size_t i = 0; i < images.size(); ++i) {
         if (images[i].first != static_cast<int64_t>(i))
           throw std::runtime_error(images[i].second + ": frame numbers of " + image_dir.string() +
@@ -231,6 +242,12 @@ std::vector<DriveSource> ListKittiOdom(const KittiOdomReaderOptions& options) {
         SourceFrame f;
         f.index = images[i].first;
         f.image_path = images[i].second;
+        if (!depth_files.empty()) {
+          if (depth_files[i].first != images[i].first)
+            throw std::runtime_error(depth_files[i].second + ": depth frame number differs from image " +
+                                     images[i].second);
+          f.depth_path = depth_files[i].second;
+        }
         f.name = Relative(images[i].second, root);
         f.timestamp = times.empty() ? std::numeric_limits<double>::quiet_NaN() : times[i];
         f.T_world_cam = has_poses ? Eigen::Matrix4d(poses.T_world_cam[i] * T_cam0_cam) : NanPose();

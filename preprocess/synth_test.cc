@@ -375,7 +375,7 @@ TEST_F(SynthTest, CommandLine) {
   if (!fs::exists(bin)) GTEST_SKIP() << "rdvo binary not built at '" << bin << "' (set RDVO_BIN)";
   TempDir dir("rdvo-synth");
   const auto ok = rdvo::testing::RunCommand(bin + " synth --out " + (dir / "out").string() +
-                                            " --frames 3 --height 24 --width 64 --sequences 2 --stops --turns --seed 9");
+                                            " --frames 3 --height 24 --width 64 --num-sequences 2 --stops --turns --seed 9");
   ASSERT_EQ(ok.exit_code, 0) << ok.output;
   EXPECT_TRUE(fs::exists(dir / "out/sequences/01/image_2/000002.png"));
   EXPECT_TRUE(fs::exists(dir / "out/sequences/01/depth/000002.png"));

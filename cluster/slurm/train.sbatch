@@ -22,7 +22,8 @@ ntasks=${SLURM_NTASKS:-1}
 threads=${SLURM_CPUS_PER_TASK:-1}
 export OMP_NUM_THREADS=$threads
 resume=()
-[ -f "$RDVO_OUT/checkpoint/trainer_state.json" ] && resume=(--resume)
+# The trainer writes RDVO_OUT/ckpt-<step>/ and names the newest in RDVO_OUT/latest.
+[ -f "$RDVO_OUT/latest" ] && resume=(--resume "$RDVO_OUT")
 
 # shellcheck disable=SC2086
 if [ "${RDVO_LAUNCHER:-mpirun}" = srun ]; then

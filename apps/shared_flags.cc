@@ -1,0 +1,47 @@
+// Flags used by more than one subcommand. gflags names are global, so each is defined exactly once,
+// here, together with the subcommands that use it (`rdvo CMD --help` lists a shared flag only for its
+// users). Subcommands read them with DECLARE_*. Where users want different defaults, the default here
+// is the "unset" value (0 or "") and each subcommand documents and applies its own.
+#include <gflags/gflags.h>
+
+#include "apps/command.h"
+
+#define RDVO_SHARED(name, users) \
+  static const bool RDVO_CONCAT(rdvo_shared_flag_, name) = ::rdvo::cli::RegisterSharedFlag(#name, users)
+
+DEFINE_string(out, "",
+              "Output path (preprocess: shards + manifest.json; synth: KITTI odometry layout; train: run dir; "
+              "infer: predictions; export: the .pt file; inspect: --dump-window folder; demo: default demo_out)");
+RDVO_SHARED(out, "preprocess,synth,train,infer,export,inspect,demo");
+DEFINE_string(checkpoint, "", "Model checkpoint directory (model.pt + config.json)");
+RDVO_SHARED(checkpoint, "infer,export,eval-depth");
+DEFINE_string(config, "",
+              "Model config: paper | official | small | tiny (bench: comma-separated list, default tiny,small; "
+              "train/demo: default tiny)");
+RDVO_SHARED(config, "train,bench,demo");
+DEFINE_string(mode, "", "Training mode: supervised | unsupervised (default supervised)");
+RDVO_SHARED(mode, "train,demo");
+DEFINE_uint64(seed, 0, "Random seed (synth: scene seed, sequence k uses seed + k; train: init + shuffling)");
+RDVO_SHARED(seed, "synth,train");
+DEFINE_bool(json, false, "Print JSON instead of text tables");
+RDVO_SHARED(json, "inspect,eval-depth,eval-odom,bench");
+DEFINE_double(max_depth, 0,
+              "Maximum depth in metres (eval-depth: valid gt < max-depth, default 80; synth: farther hits are "
+              "sky, default 200)");
+RDVO_SHARED(max_depth, "eval-depth,synth");
+DEFINE_string(kitti_raw, "", "KITTI raw root (<date>/<date>_drive_XXXX_sync/...)");
+RDVO_SHARED(kitti_raw, "preprocess,demo,eval-depth");
+DEFINE_string(kitti_odom, "", "KITTI odometry root (sequences/NN/image_2, poses/NN.txt)");
+RDVO_SHARED(kitti_odom, "preprocess,demo");
+DEFINE_int32(height, 0, "Image height in pixels (0 = the command's default: 128, or the model preset's)");
+RDVO_SHARED(height, "preprocess,synth,bench");
+DEFINE_int32(width, 0, "Image width in pixels (0 = the command's default: 416, or the model preset's)");
+RDVO_SHARED(width, "preprocess,synth,bench");
+DEFINE_int32(frames, 0, "Frames (synth: per sequence, default 100; bench: per sequence, default 4)");
+RDVO_SHARED(frames, "synth,bench");
+DEFINE_string(gt, "", "Ground truth (eval-depth: folder of depth files; eval-odom: pose file(s), comma-separated)");
+RDVO_SHARED(gt, "eval-depth,eval-odom");
+DEFINE_string(pred, "",
+              "Predictions (eval-depth: folder of depth files matched to --gt by name; eval-odom: pose file(s), "
+              "one per --gt file)");
+RDVO_SHARED(pred, "eval-depth,eval-odom");
