@@ -23,7 +23,7 @@ TEST(CommSingleRank, SynchronizerKeepsGradientsAndFlagsNonFinite) {
   EXPECT_EQ(params.size(), 4u);   // weight, bias of each
   EXPECT_EQ(buffers.size(), 2u);  // running mean/var (num_batches_tracked is an integer)
   GradientSynchronizer sync(params, buffers, 2, comm);
-  EXPECT_EQ(sync.size(), 6 + 2 + 2 + 2 + 2 + 2 + 2);
+  EXPECT_EQ(sync.size(), (6 + 2 + 2 + 2) + (2 + 2) + 2 + 2);  // grads | BN buffers | scalars | flags
   const float* data = sync.data_ptr_at_construction();
 
   auto y = bn(lin(torch::ones({4, 3}))).sum();
