@@ -28,12 +28,14 @@
 #include "model/summary.h"
 #include "preprocess/preprocess.h"
 
-DEFINE_string(config, "tiny,small", "bench model: comma-separated model presets (paper, official, small, tiny)");
-DEFINE_int32(frames, 4, "bench model: frames per sequence (T)");
+// --config (bench model: comma-separated presets, default tiny,small), --frames (default 4), --height,
+// --width (0 = the preset's) are defined once in apps/shared_flags.cc.
+DECLARE_string(config);
+DECLARE_int32(frames);
+DECLARE_int32(height);
+DECLARE_int32(width);
 DEFINE_int32(iters, 3, "bench model: timed repetitions (after --warmup)");
 DEFINE_int32(warmup, 1, "bench model: untimed repetitions first");
-DEFINE_int32(height, 0, "bench model: input height override (0 = the preset's)");
-DEFINE_int32(width, 0, "bench model: input width override (0 = the preset's)");
 DEFINE_double(width_mult, 0, "bench model: width multiplier override (0 = the preset's)");
 DEFINE_bool(python, false, "bench model: also run bench/model_ref.py (Python torch eager) with the same settings");
 DEFINE_string(python_bin, "/usr/bin/python3", "bench model: Python interpreter with torch");
@@ -129,13 +131,15 @@ nlohmann::json RunPython(const rdvo::model::ModelConfig& c, int threads, int fra
 
 int BenchModel(int argc, char** argv) {
   using namespace rdvo::model;
-  if (FLAGS_frames < 1 || FLAGS_iters < 1 || FLAGS_warmup < 0) {
+  const int frames = FLAGS_frames == 0 ? 4 : FLAGS_frames;
+  const std::string config_list = FLAGS_config.empty() ? "tiny,small" : FLAGS_config;
+  if (frames < 1 || FLAGS_iters < 1 || FLAGS_warmup < 0) {
     std::fprintf(stderr, "rdvo bench model: --frames and --iters must be >= 1, --warmup >= 0\n");
     return 1;
   }
   std::vector<ModelConfig> configs;
   try {
-    for (const auto& name : Split(FLAGS_config, ',')) {
+    for (const auto& name : Split(config_list, ',')) {
       ModelConfig c = ModelConfig::Preset(name);
       if (FLAGS_height > 0) c.height = FLAGS_height;
       if (FLAGS_width > 0) c.width = FLAGS_width;
@@ -153,7 +157,7 @@ int BenchModel(int argc, char** argv) {
   }
   const int threads = rdvo::cli::ApplyThreads();
   std::printf("rdvo bench model: threads %d, frames %d, iters %d (+%d warmup), libtorch %s\n", threads,
-              FLAGS_frames, FLAGS_iters, FLAGS_warmup, TORCH_VERSION);
+              frames, FLAGS_iters, FLAGS_warmup, TORCH_VERSION);
   std::printf("forward = eval mode, no grad, batch 1; fwbw = train mode, forward + reversed sequence as batch 2,\n"
               "forward + backward; both per input frame. RSS = peak resident set during that config.\n\n");
   std::printf("%-9s %-8s %9s %9s | %11s %11s %8s", "config", "HxW", "depth M", "pose M", "fwd ms/fr", "fwbw ms/fr",
@@ -165,7 +169,7 @@ int BenchModel(int argc, char** argv) {
     const ParameterCounts n = CountModelParameters(c);
     ModelTiming t;
     try {
-      t = TimeModel(c, FLAGS_frames, FLAGS_iters, FLAGS_warmup);
+      t = TimeModel(c, frames, FLAGS_iters, FLAGS_warmup);
     } catch (const std::exception& e) {
       std::fprintf(stderr, "rdvo bench model: %s failed: %s\n", c.name.c_str(), e.what());
       return 1;
@@ -175,7 +179,7 @@ int BenchModel(int argc, char** argv) {
                 n.pose / 1e6, t.forward_ms, t.fwbw_ms, t.peak_rss_mb);
     if (FLAGS_python) {
       try {
-        const nlohmann::json py = RunPython(c, threads, FLAGS_frames, FLAGS_iters, FLAGS_warmup);
+        const nlohmann::json py = RunPython(c, threads, frames, FLAGS_iters, FLAGS_warmup);
         const double pf = py.at("forward_ms_per_frame"), pb = py.at("fwbw_ms_per_frame");
         std::printf(" | %11.2f %11.2f %8.0f | %8.2f %8.2f", pf, pb, py.at("peak_rss_mb").get<double>(),
                     pf / t.forward_ms, pb / t.fwbw_ms);

@@ -9,8 +9,9 @@
 #include "model/export.h"
 #include "model/summary.h"
 
-DEFINE_string(checkpoint, "", "Model checkpoint directory (holding model.pt and config.json)");
-DEFINE_string(out, "", "Output file: a torch.load-able dict {\"depth.<name>\": Tensor, \"pose.<name>\": Tensor}");
+// --checkpoint (model checkpoint directory) and --out (output file) are defined in apps/shared_flags.cc.
+DECLARE_string(checkpoint);
+DECLARE_string(out);
 
 namespace {
 
