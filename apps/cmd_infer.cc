@@ -9,7 +9,7 @@
 #include "eval/infer.h"
 
 DEFINE_string(input, "", "Image folder (sorted *.png/*.jpg), video file, or HDF5 shard (*.h5; see --drive)");
-DEFINE_string(calib, "", "Optional intrinsics of the input (3x3 K or 3x4 P, e.g. KITTI calib.txt); scaled K -> out/calib.txt");
+DECLARE_string(calib);  // shared (apps/shared_flags.cc) scaled K -> out/calib.txt");
 DEFINE_int32(reset_every, 0, "Restart both nets' LSTM states every N frames (0 = never; window-size ablation)");
 DEFINE_bool(npy, false, "Also write float32 depth (metres) as out/npy/<frame>.npy");
 DEFINE_bool(preview, true, "Write colour-mapped inverse-depth previews to out/preview/");

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "apps/command.h"
+#include "train/inspect.h"
 #include "preprocess/inspect.h"
 
 DECLARE_bool(json);  // shared (apps/shared_flags.cc)
@@ -18,11 +19,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Checkpoint inspection belongs to the training work; replace this one function when it exists.
-int InspectCheckpoint(const std::string& dir) {
-  std::fprintf(stderr, "rdvo inspect %s: checkpoint inspection: not implemented yet\n", dir.c_str());
-  return 2;
-}
+int InspectCheckpoint(const std::string& dir) { return rdvo::train::InspectCheckpoint(dir, FLAGS_json); }
 
 void PrintShardText(const nlohmann::json& j) {
   std::printf("shard %s\n  %lld bytes, format %d, rdvo %s, compression level %d (ratio %.2f), checksum %s\n",
@@ -64,7 +61,7 @@ int Run(int argc, char** argv) {
   const std::string target = argv[1];
   try {
     if (!fs::exists(target)) throw std::runtime_error(target + ": does not exist");
-    if (fs::is_directory(target) && fs::exists(fs::path(target) / "model.pt")) return InspectCheckpoint(target);
+    if (fs::is_directory(target) && rdvo::train::IsCheckpoint(target)) return InspectCheckpoint(target);
     const bool is_manifest = fs::is_directory(target) || fs::path(target).extension() == ".json";
     if (FLAGS_dump_window >= 0) {
       if (FLAGS_out.empty()) throw std::invalid_argument("--dump-window needs --out DIR");

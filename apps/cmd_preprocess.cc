@@ -15,7 +15,7 @@ DEFINE_string(camera, "02", "Camera: KITTI raw 02|03|both; KITTI odometry 2|3|bo
 DEFINE_string(depth_source, "auto", "KITTI raw depth GT: auto (velodyne .bin, else PackNet .npz, else none)|velodyne|npz|none");
 DEFINE_string(sequences, "", "KITTI odometry: comma-separated sequences (e.g. 00,01); empty = all");
 DEFINE_string(images, "", "Plain folder of images named by frame number (grayscale is replicated to RGB)");
-DEFINE_string(calib, "", "Plain folder: calib file (KITTI calib.txt with or without P0: keys, a P_rect line or fx fy cx cy)");
+DECLARE_string(calib);  // shared (apps/shared_flags.cc)
 DEFINE_int32(calib_row, 0, "Plain folder: which camera line of --calib the images come from (poses are of line 0's camera)");
 DEFINE_string(poses, "", "Plain folder: pose file (KITTI 12/13 numbers or TUM), camera-to-world");
 DEFINE_string(pose_format, "auto", "Plain folder: auto|kitti|kitti13|tum");

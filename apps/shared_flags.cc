@@ -19,7 +19,7 @@ DEFINE_string(config, "",
               "Model config: paper | official | small | tiny (bench: comma-separated list, default tiny,small; "
               "train/demo: default tiny)");
 RDVO_SHARED(config, "train,bench,demo");
-DEFINE_string(mode, "", "Training mode: supervised | unsupervised (default supervised)");
+DEFINE_string(mode, "", "Training mode: supervised | unsupervised (train: default unsupervised; demo: default supervised)");
 RDVO_SHARED(mode, "train,demo");
 DEFINE_uint64(seed, 0, "Random seed (synth: scene seed, sequence k uses seed + k; train: init + shuffling)");
 RDVO_SHARED(seed, "synth,train");
@@ -45,3 +45,7 @@ DEFINE_string(pred, "",
               "Predictions (eval-depth: folder of depth files matched to --gt by name; eval-odom: pose file(s), "
               "one per --gt file)");
 RDVO_SHARED(pred, "eval-depth,eval-odom");
+DEFINE_string(calib, "",
+              "Calibration file (preprocess --images: KITTI calib.txt with or without P0: keys, a P_rect line or "
+              "\"fx fy cx cy\"; infer: optional intrinsics of the input, 3x3 K or 3x4 P)");
+RDVO_SHARED(calib, "preprocess,infer");

@@ -59,10 +59,12 @@ TEST(PreprocessCli, BadInputExitsNonZeroWithOneMessage) {
                             (tmp / "out").string());
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("calib.txt:1:"), std::string::npos) << r.output;
+  // A directory that looks like a checkpoint but holds garbage: one clear error naming it, exit 1.
   const auto ck = RunCommand("mkdir -p " + (tmp / "ckpt").string() + " && touch " + (tmp / "ckpt" / "model.pt").string() +
-                             " && " + testing::RdvoBin() + " inspect " + (tmp / "ckpt").string());
-  EXPECT_EQ(ck.exit_code, 2);
-  EXPECT_NE(ck.output.find("checkpoint inspection: not implemented yet"), std::string::npos) << ck.output;
+                             " && echo '{}' > " + (tmp / "ckpt" / "config.json").string() + " && " +
+                             testing::RdvoBin() + " inspect " + (tmp / "ckpt").string());
+  EXPECT_EQ(ck.exit_code, 1) << ck.output;
+  EXPECT_NE(ck.output.find((tmp / "ckpt").string()), std::string::npos) << ck.output;
 }
 
 }  // namespace

@@ -16,7 +16,7 @@ inline std::filesystem::path SharedData() {
   if (const char* env = std::getenv("RDVO_SHARED_DATA")) {
     if (fs::is_directory(env)) return fs::path(env);
   }
-  for (const fs::path p : {fs::path(RDVO_SOURCE_DIR) / ".." / "shared" / "data", fs::path("../shared/data")})
+  for (const fs::path& p : {fs::path(RDVO_SOURCE_DIR) / ".." / "shared" / "data", fs::path("../shared/data")})
     if (fs::is_directory(p)) return fs::canonical(p);
   return {};
 }
