@@ -20,6 +20,11 @@ int main(int argc, char** argv) {
   const int steps = argc > 1 ? std::atoi(argv[1]) : 5;
   const std::string config = argc > 2 ? argv[2] : "tiny";
   const int frames = argc > 3 ? std::atoi(argv[3]) : 3;
+  if (steps <= 0 || frames < 2) {
+    if (comm.is_root())
+      std::fprintf(stderr, "usage: [mpirun -np R] rdvo_train_bench [steps>0 = 5] [config = tiny] [frames>=2 = 3]\n");
+    return 2;
+  }
   const int threads = std::getenv("RDVO_BENCH_THREADS") ? std::atoi(std::getenv("RDVO_BENCH_THREADS")) : 1;
   torch::set_num_threads(threads);
   auto cfg = rdvo::model::ModelConfig::Preset(config);

@@ -53,7 +53,16 @@ int InspectCheckpoint(const std::string& path, bool as_json) {
     if (fs::exists(opt_path)) {
       std::vector<torch::Tensor> params = loaded.depth->parameters();
       for (auto& p : loaded.pose->parameters()) params.push_back(p);
-      torch::optim::Adam adam(params, torch::optim::AdamOptions(1e-3));
+      // libtorch 1.13's Adam::load restores the moments but keeps the constructor's group options, so the
+      // hyper-parameters shown are the checkpoint config's (the trainer builds its Adam from them).
+      torch::optim::AdamOptions ao(1e-3);
+      if (out.contains("config") && out["config"].contains("train")) {
+        const json& t = out["config"]["train"];
+        ao = torch::optim::AdamOptions(t.value("lr", 1e-3))
+                 .betas({t.value("beta1", 0.9), t.value("beta2", 0.999)})
+                 .eps(t.value("adam_eps", 1e-8));
+      }
+      torch::optim::Adam adam(params, ao);
       torch::serialize::InputArchive archive;
       archive.load_from(opt_path.string());
       adam.load(archive);

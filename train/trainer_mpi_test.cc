@@ -1,6 +1,8 @@
 // Data-parallel training under mpirun -np 2 (1 thread per rank): the averaged gradient of 2 ranks x 1
 // window equals 1 rank x the same 2 windows, and parameters stay bit-identical across ranks.
 #include <gtest/gtest.h>
+
+#include <cstdio>
 #include <mpi.h>
 #include <torch/torch.h>
 
@@ -59,6 +61,7 @@ TEST(TrainerMpi, GradientOf2RanksEquals1RankWith2Windows) {
   const auto g_ref = torch::cat(ref).to(torch::kDouble);
   ASSERT_EQ(g_ref.numel(), g_dist.numel());
   const double rel = (g_dist - g_ref).norm().item<double>() / g_ref.norm().item<double>();
+  if (comm.is_root()) std::printf("relative gradient difference (2 ranks x 1 vs 1 rank x 2 windows): %.3g\n", rel);
   EXPECT_LT(rel, 1e-5) << "relative gradient difference " << rel;
   EXPECT_GT(g_ref.norm().item<double>(), 0.0);
   EXPECT_NEAR(r.scalars[0], loss1.total.item<double>(), 1e-5 * std::abs(loss1.total.item<double>()));
