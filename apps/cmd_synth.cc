@@ -36,9 +36,11 @@ int Run(int argc, char** argv) {
   }
   rdvo::cli::ApplyThreads();
   rdvo::preprocess::SynthOptions options;
-  options.frames = FLAGS_frames > 0 ? FLAGS_frames : 100;
-  options.height = FLAGS_height > 0 ? FLAGS_height : 128;
-  options.width = FLAGS_width > 0 ? FLAGS_width : 416;
+  // Shared flags: unset means synth's own default; an explicit value (even 0) is checked by Check().
+  const auto given = [](const char* name) { return !gflags::GetCommandLineFlagInfoOrDie(name).is_default; };
+  options.frames = given("frames") ? FLAGS_frames : 100;
+  options.height = given("height") ? FLAGS_height : 128;
+  options.width = given("width") ? FLAGS_width : 416;
   options.seed = FLAGS_seed;
   options.sequences = FLAGS_num_sequences;
   options.stops = FLAGS_stops;
@@ -46,7 +48,7 @@ int Run(int argc, char** argv) {
   options.turns = FLAGS_turns;
   options.speed = FLAGS_speed;
   options.fps = FLAGS_fps;
-  options.max_depth = FLAGS_max_depth > 0 ? FLAGS_max_depth : 200.0;
+  options.max_depth = given("max_depth") ? FLAGS_max_depth : 200.0;
   options.png_compression = FLAGS_png_compression;
   try {
     const auto t0 = std::chrono::steady_clock::now();

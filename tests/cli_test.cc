@@ -32,7 +32,8 @@ TEST(Cli, CommandHelpShowsItsOwnFlagsOnly) {
 TEST(Cli, UnknownFlagFails) {
   const CommandResult r = RunCommand(RdvoBin() + " eval-depth --no-such-flag=1");
   EXPECT_NE(r.exit_code, 0);
-  EXPECT_NE(r.output.find("no-such-flag"), std::string::npos) << r.output;
+  // gflags names the flag in its underscore spelling.
+  EXPECT_NE(r.output.find("unknown command line flag 'no_such_flag'"), std::string::npos) << r.output;
 }
 
 }  // namespace

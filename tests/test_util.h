@@ -25,10 +25,17 @@ inline std::filesystem::path SharedData() {
   const std::filesystem::path var = ::rdvo::testing::SharedData();                            \
   if (var.empty()) GTEST_SKIP() << "../shared/data is absent: skipping the test on real KITTI data"
 
-// Path of the built `rdvo` binary ($RDVO_BIN set by CTest).
+// Path of the built `rdvo` binary: $RDVO_BIN (set by CTest), else build/apps/rdvo next to this test
+// binary's folder (tests live in build/<folder>/), else `rdvo` on PATH.
 inline std::string RdvoBin() {
-  const char* env = std::getenv("RDVO_BIN");
-  return env ? env : "rdvo";
+  if (const char* env = std::getenv("RDVO_BIN")) return env;
+  std::error_code ec;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const std::filesystem::path candidate = self.parent_path().parent_path() / "apps" / "rdvo";
+    if (std::filesystem::exists(candidate)) return candidate.string();
+  }
+  return "rdvo";
 }
 
 // A fresh directory under the system temp dir, removed when the object dies.
