@@ -31,6 +31,7 @@ DECLARE_string(config);
 DECLARE_string(mode);
 DEFINE_string(demo_sequences, "00", "With --kitti-odom: the sequences to train on (the last one is also inferred)");
 DEFINE_int32(ranks, 2, "MPI ranks for the demo's training");
+DEFINE_string(demo_lr, "2e-3", "Adam learning rate of the demo (higher than the paper's 2e-4 so a few hundred steps learn)");
 DEFINE_int32(train_steps, 300, "Training steps of the demo");
 DEFINE_int32(synth_frames, 160, "Frames per synthetic sequence");
 DEFINE_int32(demo_height, 32, "Image height of the demo's shards (the tiny config's input)");
@@ -204,7 +205,8 @@ int Run(int argc, char** argv) {
              "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun -np " +
                  std::to_string(FLAGS_ranks) + " --oversubscribe --bind-to none " + rdvo + " train --data " +
                  shards + " --out " + run + " --config " + FLAGS_config + " --mode " + FLAGS_mode +
-                 " --max-steps " + std::to_string(FLAGS_train_steps) + " --epochs 100000 --threads " +
+                 " --max-steps " + std::to_string(FLAGS_train_steps) + " --epochs 100000 --lr " + FLAGS_demo_lr +
+                 " --threads " +
                  std::to_string(threads_per_rank),
              12);
   // The trainer names its newest checkpoint directory in RUN/latest.

@@ -27,7 +27,8 @@ wait_job() {  # wait_job ID TIMEOUT_S: until the job has left the queue; fails o
 
 "$RDVO_BIN" synth --out "$work/synth" --num-sequences 2 --frames 40 --height 32 --width 104 --seed 3 >/dev/null
 export RDVO_OUT=$work/shards
-export RDVO_PREPROCESS_ARGS="--kitti-odom $work/synth --sequences 00,01 --height 32 --width 104 --seq-len 5"
+# A 0.5 MB shard cap puts each 40-frame drive (0.4 MB) in its own shard, so each array task writes one.
+export RDVO_PREPROCESS_ARGS="--kitti-odom $work/synth --sequences 00,01 --height 32 --width 104 --seq-len 5 --shard-size-mb 0.5"
 read -r array_id merge_id < <(bash "$here/slurm/submit_preprocess.sh" 2 --chdir "$work")
 echo "preprocess array $array_id, merge $merge_id"
 wait_job "$array_id" 300
