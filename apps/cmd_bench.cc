@@ -264,5 +264,5 @@ int Run(int argc, char** argv) {
 }  // namespace
 
 RDVO_REGISTER_COMMAND("bench", "Measure speed and memory (model, train step, preprocess, inference)",
-                      "rdvo bench WHAT [flags]   (WHAT: model; e.g. rdvo bench model --config tiny,small --threads 2 --python)",
+                      "rdvo bench WHAT [flags]   (WHAT: model | preprocess; e.g. rdvo bench model --config tiny,small --threads 2 --python)",
                       Run);
