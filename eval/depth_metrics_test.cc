@@ -18,16 +18,8 @@ namespace {
 
 using rdvo::testing::RunCommand;
 using rdvo::testing::TempDir;
+using rdvo::testing::ExpectError;
 
-template <typename F>
-void ExpectError(F f, const std::string& needle) {
-  try {
-    f();
-    ADD_FAILURE() << "no exception; expected one containing '" << needle << "'";
-  } catch (const std::exception& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
-  }
-}
 
 DepthEvalOptions NoCrop() {
   DepthEvalOptions o;

@@ -13,18 +13,11 @@
 namespace rdvo::eval {
 namespace {
 
+using rdvo::testing::ExpectError;
+
 using geometry::PoseFile;
 using geometry::PoseFormat;
 
-template <typename F>
-void ExpectError(F f, const std::string& needle) {
-  try {
-    f();
-    ADD_FAILURE() << "no exception; expected one containing '" << needle << "'";
-  } catch (const std::exception& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
-  }
-}
 
 PoseFile Wrap(std::vector<Eigen::Matrix4d> poses, PoseFormat format = PoseFormat::kKitti) {
   PoseFile f;

@@ -13,6 +13,7 @@ namespace rdvo::geometry {
 namespace {
 
 using rdvo::testing::TempDir;
+using rdvo::testing::ExpectError;
 
 void WriteText(const std::filesystem::path& p, const std::string& s) {
   std::ofstream(p) << s;
@@ -30,16 +31,6 @@ std::vector<Eigen::Matrix4d> RandomPoses(int n, unsigned seed) {
   return poses;
 }
 
-// Throws, and the message contains `needle`.
-template <typename F>
-void ExpectError(F f, const std::string& needle) {
-  try {
-    f();
-    ADD_FAILURE() << "no exception; expected one containing '" << needle << "'";
-  } catch (const std::exception& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
-  }
-}
 
 TEST(PoseIo, ReadsKittiGroundTruth) {
   RDVO_REQUIRE_SHARED_DATA(data);
