@@ -16,9 +16,15 @@ option(RDVO_SANITIZE "Build with ASan+UBSan" OFF)
 if(RDVO_USE_CCACHE)
   find_program(CCACHE_PROGRAM ccache)
   if(CCACHE_PROGRAM)
-    set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
-    # ccache must see PCH-friendly settings or it refuses to cache PCH users.
-    set(ENV{CCACHE_SLOPPINESS} "pch_defines,time_macros,include_file_mtime,include_file_ctime")
+    # The settings must reach ccache at *build* time (an ENV set here only
+    # lives during configure): without pch sloppiness ccache refuses every
+    # PCH user ("could not use precompiled header"), and without a base dir
+    # a clone in another folder (CI, a worktree) never hits the cache.
+    set(CMAKE_CXX_COMPILER_LAUNCHER
+        ${CMAKE_COMMAND} -E env
+        "CCACHE_SLOPPINESS=pch_defines,time_macros,include_file_mtime,include_file_ctime"
+        "CCACHE_BASEDIR=${CMAKE_SOURCE_DIR}"
+        ${CCACHE_PROGRAM})
   endif()
 endif()
 
