@@ -3,10 +3,13 @@
 
 #include <cstdio>
 #include <exception>
+#include <filesystem>
 #include <string>
+#include <vector>
 
 #include "apps/command.h"
 #include "eval/depth_metrics.h"
+#include "eval/eigen_split.h"
 
 DECLARE_string(pred);  // shared (apps/shared_flags.cc): folder of predicted depth (*.png uint16 m*256 or *.npy)
 DECLARE_string(gt);    // shared: folder of ground-truth depth, files matched to --pred by name (0 = no value)
@@ -14,6 +17,19 @@ DEFINE_string(crop, "garg", "Evaluation crop: garg | eigen | none");
 DEFINE_double(min_depth, 1e-3, "Valid ground truth: min-depth < gt < max-depth; predictions clamped to it");
 DEFINE_bool(median_scaling, false, "Scale each prediction by median(gt)/median(pred) (unsupervised models)");
 DEFINE_bool(per_image, false, "With --json: include every image's metrics");
+DEFINE_string(split, "", "Evaluate --checkpoint on a test split of --kitti-raw instead of --pred/--gt: eigen");
+DEFINE_string(split_file, "",
+              "With --split eigen: the test list (eigen_test_files.txt style: \"<date>/<drive> <frame> <l|r>\" per "
+              "line); default <kitti-raw>/eigen_test_files.txt, then ../shared/data/splits/eigen_test_files.txt");
+DEFINE_string(windows, "",
+              "With --split: window sizes, e.g. 1,3,5,10,20,all (default 1,10: single-view and multi-view); "
+              "window w = the test frame preceded by w-1 frames, all = the drive up to it");
+DEFINE_bool(skip_missing, false,
+            "With --split: skip (and count) list lines whose test image or ground truth does not exist instead of "
+            "failing");
+DEFINE_int64(max_lines, 0, "With --split: evaluate only the first N lines of the list (0 = all)");
+DECLARE_string(checkpoint);   // shared: model checkpoint directory (--split)
+DECLARE_string(kitti_raw);    // shared: KITTI raw root (--split)
 DECLARE_bool(json);           // --json (defined once in the binary)
 DECLARE_double(max_depth);    // --max-depth (defined once in the binary; eval-depth's default is 80 m)
 
@@ -21,10 +37,60 @@ namespace {
 
 using namespace rdvo;
 
+std::string FindSplitFile() {
+  if (!FLAGS_split_file.empty()) return FLAGS_split_file;
+  const std::vector<std::string> candidates = {FLAGS_kitti_raw + "/eigen_test_files.txt",
+                                               "../shared/data/splits/eigen_test_files.txt"};
+  for (const auto& c : candidates)
+    if (std::filesystem::is_regular_file(c)) return c;
+  throw std::invalid_argument("--split eigen: no --split-file given and neither " + candidates[0] + " nor " +
+                              candidates[1] + " exists");
+}
+
+// --split eigen: the checkpoint on the list's frames, ground truth from LiDAR (eval/eigen_split.h).
+int RunSplit(eval::DepthEvalOptions depth) {
+  if (FLAGS_split != "eigen") throw std::invalid_argument("unknown --split '" + FLAGS_split + "' (expected eigen)");
+  if (!FLAGS_pred.empty() || !FLAGS_gt.empty())
+    throw std::invalid_argument("--split evaluates --checkpoint: --pred/--gt cannot be combined with it");
+  if (FLAGS_checkpoint.empty()) throw std::invalid_argument("--split eigen needs --checkpoint");
+  if (FLAGS_kitti_raw.empty()) throw std::invalid_argument("--split eigen needs --kitti-raw");
+  cli::ApplyThreads();
+  eval::EigenEvalOptions o;
+  o.kitti_raw = FLAGS_kitti_raw;
+  o.split_file = FindSplitFile();
+  if (!FLAGS_windows.empty()) o.windows = eval::ParseWindowList(FLAGS_windows);
+  o.skip_missing = FLAGS_skip_missing;
+  o.max_lines = FLAGS_max_lines;
+  // Median scaling: as given; unset -> on for a checkpoint trained unsupervised (scale-ambiguous), else off.
+  std::string median_source = "--median-scaling";
+  if (gflags::GetCommandLineFlagInfoOrDie("median_scaling").is_default) {
+    const std::string mode = eval::CheckpointTrainMode(FLAGS_checkpoint);
+    depth.median_scaling = mode == "unsupervised";
+    median_source = "checkpoint mode '" + (mode.empty() ? std::string("unrecorded") : mode) + "'";
+  }
+  o.depth = depth;
+  o.Check();
+  const eval::EigenEvalResult r = eval::EvaluateEigenSplit(o, eval::CheckpointPredictorFactory(FLAGS_checkpoint));
+  if (FLAGS_json) {
+    nlohmann::json j = eval::ToJson(r, FLAGS_per_image);
+    j["checkpoint"] = FLAGS_checkpoint;
+    j["crop"] = eval::ToString(depth.crop);
+    j["min_depth"] = depth.min_depth;
+    j["max_depth"] = depth.max_depth;
+    j["median_scaling"] = depth.median_scaling;
+    j["median_scaling_from"] = median_source;
+    std::printf("%s\n", j.dump(2).c_str());
+  } else {
+    std::printf("checkpoint %s (median scaling %s, from %s)\n%s", FLAGS_checkpoint.c_str(),
+                depth.median_scaling ? "on" : "off", median_source.c_str(),
+                eval::FormatEigenReport(r, depth).c_str());
+  }
+  return 0;
+}
+
 int Run(int argc, char** argv) {
   try {
     if (argc > 1) throw std::invalid_argument(std::string("unexpected argument '") + argv[1] + "'");
-    if (FLAGS_pred.empty() || FLAGS_gt.empty()) throw std::invalid_argument("--pred and --gt are required");
     eval::DepthEvalOptions options;
     options.crop = eval::ParseDepthCrop(FLAGS_crop);
     options.min_depth = FLAGS_min_depth;
@@ -32,6 +98,12 @@ int Run(int argc, char** argv) {
     options.max_depth = FLAGS_max_depth > 0 ? FLAGS_max_depth : 80.0;
     options.median_scaling = FLAGS_median_scaling;
     options.Check();
+    if (!FLAGS_split.empty()) return RunSplit(options);
+    if (!FLAGS_windows.empty() || FLAGS_skip_missing || !FLAGS_split_file.empty() || FLAGS_max_lines != 0)
+      throw std::invalid_argument("--windows, --split-file, --skip-missing and --max-lines need --split eigen");
+    if (!FLAGS_checkpoint.empty() || !FLAGS_kitti_raw.empty())
+      throw std::invalid_argument("--checkpoint/--kitti-raw need --split eigen (folder mode scores --pred vs --gt)");
+    if (FLAGS_pred.empty() || FLAGS_gt.empty()) throw std::invalid_argument("--pred and --gt are required");
     const eval::DepthSummary s = eval::EvaluateDepthFolders(FLAGS_pred, FLAGS_gt, options);
     if (FLAGS_json) {
       nlohmann::json j = eval::ToJson(s, FLAGS_per_image);
@@ -55,5 +127,7 @@ int Run(int argc, char** argv) {
 
 RDVO_REGISTER_COMMAND("eval-depth", "Score predicted depth with the Eigen protocol",
                       "rdvo eval-depth --pred DIR --gt DIR [--crop garg|eigen|none] [--min-depth 1e-3] "
-                      "[--max-depth 80] [--median-scaling] [--json]",
+                      "[--max-depth 80] [--median-scaling] [--json]\n"
+                      "       rdvo eval-depth --split eigen --kitti-raw ROOT --checkpoint CKPT [--split-file LIST] "
+                      "[--windows 1,3,5,10,20,all] [--skip-missing] [--json]",
                       Run);
