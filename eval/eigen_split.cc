@@ -205,7 +205,8 @@ std::string WindowName(int window) { return window == 0 ? "all" : std::to_string
 std::vector<int64_t> WindowFrames(const std::string& kitti_raw, const EigenSplitLine& line, int window,
                                   const std::function<bool(int64_t)>& exists_in) {
   if (window < 0) throw std::invalid_argument("WindowFrames: window must be >= 0 (0 = all)");
-  const auto exists = exists_in ? exists_in : [&](int64_t f) { return fs::is_regular_file(EigenImagePath(kitti_raw, line, f)); };
+  std::function<bool(int64_t)> exists = exists_in;
+  if (!exists) exists = [&](int64_t f) { return fs::is_regular_file(EigenImagePath(kitti_raw, line, f)); };
   const int64_t lowest = window == 0 ? 0 : std::max<int64_t>(0, line.frame - window + 1);
   int64_t first = line.frame;
   while (first > lowest && exists(first - 1)) --first;

@@ -7,6 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <torch/torch.h>
 
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 
 #include <filesystem>
@@ -68,21 +69,26 @@ void MakeLayout(const fs::path& shared, const fs::path& root, const std::vector<
 }
 
 // Depth = 10 m * (1 + 0.01 n), n = frames fed since the last Reset(); checks the frames come consecutively.
+// Each instance keeps its own stream (the runner makes one for the finite windows and one for "all").
 class FakePredictor : public DepthStreamPredictor {
  public:
-  explicit FakePredictor(std::vector<std::vector<int>>* log) : log_(log) {}
-  void Reset() override { log_->emplace_back(); }
+  explicit FakePredictor(int64_t* resets) : resets_(resets) {}
+  void Reset() override {
+    seq_.clear();
+    ++*resets_;
+  }
   cv::Mat Step(const cv::Mat& rgb) override {
-    if (log_->empty()) log_->emplace_back();  // first use without Reset
     const int id = rgb.at<cv::Vec3b>(0, 0)[0];
-    auto& seq = log_->back();
-    if (!seq.empty()) EXPECT_EQ(id, seq.back() + 1) << "frames must be fed consecutively";
-    seq.push_back(id);
-    return cv::Mat(4, 8, CV_32F, cv::Scalar(10.0 * (1.0 + 0.01 * static_cast<double>(seq.size()))));
+    if (!seq_.empty()) {
+      EXPECT_EQ(id, seq_.back() + 1) << "frames must be fed consecutively";
+    }
+    seq_.push_back(id);
+    return cv::Mat(4, 8, CV_32F, cv::Scalar(10.0 * (1.0 + 0.01 * static_cast<double>(seq_.size()))));
   }
 
  private:
-  std::vector<std::vector<int>>* log_;
+  int64_t* resets_;
+  std::vector<int> seq_;
 };
 
 TEST(EigenSplit, ReadsTheSharedEigenTestList) {
@@ -201,7 +207,7 @@ class EigenRunner : public ::testing::Test {
     MakeLayout(shared_, tmp_.path(), {3, 5, 12, 20, 24});
     options_.kitti_raw = tmp_.path().string();
     options_.split_file = (tmp_ / "list.txt").string();
-    factory_ = [this]() -> std::unique_ptr<DepthStreamPredictor> { return std::make_unique<FakePredictor>(&log_); };
+    factory_ = [this]() -> std::unique_ptr<DepthStreamPredictor> { return std::make_unique<FakePredictor>(&resets_); };
   }
   void WriteList(const std::vector<int64_t>& frames) {
     std::string s;
@@ -211,7 +217,7 @@ class EigenRunner : public ::testing::Test {
   fs::path shared_;
   TempDir tmp_{"eigen"};
   EigenEvalOptions options_;
-  std::vector<std::vector<int>> log_;
+  int64_t resets_ = 0;
   DepthPredictorFactory factory_;
 };
 
@@ -242,6 +248,7 @@ TEST_F(EigenRunner, WindowsTruncationAndTheAllStream) {
   // The "all" stream continues 5 -> 12 (7 new frames), restarts at 16 for 20 (run after the missing 15),
   // continues to 24, and restarts from 0 for the repeated 12: 6 + 7 + 5 + 4 + 13 steps.
   EXPECT_EQ(r.frames_run, 5 + (6 + 10 + 5 + 9 + 10) + (6 + 7 + 5 + 4 + 13));
+  EXPECT_EQ(resets_, 5 + 5 + 3);  // finite windows: one per window; all: at 5, 20 and the repeated 12
   const std::string text = FormatEigenReport(r, options_.depth);
   EXPECT_NE(text.find("window-size ablation"), std::string::npos) << text;
   const auto j = ToJson(r);

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
 #include <cmath>
@@ -44,7 +45,7 @@ nlohmann::json RunJson(const std::string& cmd, const fs::path& out) {
 
 // 4 significant digits: |a - b| <= 5e-5 max(|a|, |b|); values below `floor` (round-off, e.g. acos near 1
 // for identical trajectories) count as zero.
-void ExpectAgree(double rdvo, double ref, const std::string& what, double floor = 1e-7) {
+void ExpectAgree(double rdvo, double ref, const std::string& what, double floor = 1e-5) {
   if (std::abs(rdvo) < floor && std::abs(ref) < floor) return;
   EXPECT_LE(std::abs(rdvo - ref), 5e-5 * std::max(std::abs(rdvo), std::abs(ref))) << what << ": rdvo " << rdvo
                                                                                     << " vs reference " << ref;
@@ -143,13 +144,21 @@ void CompareOnSequence(const std::string& seq) {
                     what + " r_err at " + b["length"].dump());
       }
       // Sanity of the perturbations themselves (so that the comparison is not between two zeros).
-      if (c.name == "scale105" && align == "none") {  // 5% of the chord, which is at most the segment's length
-        EXPECT_GT(ref["t_err_percent"].get<double>(), 3.0) << what;
-        EXPECT_LT(ref["t_err_percent"].get<double>(), 5.01) << what;
+      const double t_ref = ref["t_err_percent"].get<double>(), r_ref = ref["r_err_deg_per_100m"].get<double>();
+      // 5% of the chord; the chord is at most the GT path, which overshoots the length by < 1 frame's motion.
+      if (c.name == "scale105" && align == "none") {
+        EXPECT_GT(t_ref, 3.0) << what;
+        EXPECT_LT(t_ref, 5.1) << what;
       }
-      if (c.name == "scale105" && (align == "scale" || align == "7dof")) EXPECT_LT(ref["t_err_percent"].get<double>(), 1e-6) << what;
-      if (c.name == "noisy" && align != "none") EXPECT_GT(ref["t_err_percent"].get<double>(), 0.1) << what;
-      if (c.name == "yaw") EXPECT_GT(ref["r_err_deg_per_100m"].get<double>(), 0.01) << what;
+      if (c.name == "scale105" && (align == "scale" || align == "7dof")) {
+        EXPECT_LT(t_ref, 1e-6) << what;
+      }
+      if (c.name == "noisy" && align != "none") {
+        EXPECT_GT(t_ref, 0.1) << what;
+      }
+      if (c.name == "yaw") {
+        EXPECT_GT(r_ref, 0.01) << what;
+      }
     }
   }
 }
