@@ -60,8 +60,10 @@ set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
 add_library(rdvo_common INTERFACE)
 target_include_directories(rdvo_common INTERFACE ${CMAKE_SOURCE_DIR})
 target_link_libraries(rdvo_common INTERFACE PkgConfig::GLOG PkgConfig::GFLAGS Eigen3::Eigen OpenMP::OpenMP_CXX)
-target_compile_definitions(rdvo_common INTERFACE RDVO_VERSION="${PROJECT_VERSION}"
-  RDVO_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+# No absolute paths on compile lines: they would differ between clones and defeat ccache (base dir).
+# Tests get the source dir from CTest's environment (RDVO_SOURCE_DIR); the binary from a generated
+# header that only apps/cmd_bench.cc includes.
+target_compile_definitions(rdvo_common INTERFACE RDVO_VERSION="${PROJECT_VERSION}")
 
 # The torch PCH: built once (rdvo_pch), reused by every target that includes torch.
 add_library(rdvo_pch STATIC cmake/pch_dummy.cc)
@@ -94,7 +96,7 @@ function(rdvo_add_test name)
   endif()
   add_test(NAME ${name} COMMAND ${name})
   set_tests_properties(${name} PROPERTIES TIMEOUT ${A_TIMEOUT}
-    ENVIRONMENT "RDVO_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1")
+    ENVIRONMENT "RDVO_SOURCE_DIR=${CMAKE_SOURCE_DIR};RDVO_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1")
   if(A_LABELS)
     set_tests_properties(${name} PROPERTIES LABELS "${A_LABELS}")
   endif()

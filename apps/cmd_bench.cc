@@ -27,6 +27,7 @@
 #include "model/sequence.h"
 #include "model/summary.h"
 #include "preprocess/preprocess.h"
+#include "rdvo_source_dir.h"  // RDVO_SOURCE_DIR (generated)
 
 // --config (bench model: comma-separated presets, default tiny,small), --frames (default 4), --height,
 // --width (0 = the preset's) are defined once in apps/shared_flags.cc.

@@ -12,7 +12,6 @@ set(RDVO_EVAL_TESTS npy_test depth_metrics_test odom_metrics_test plot_test)
 foreach(t ${RDVO_EVAL_TESTS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${t}.cc)
     rdvo_add_test(eval_${t} SOURCES ${t}.cc LIBS rdvo_eval LABELS eval TIMEOUT 120)
-    target_compile_definitions(eval_${t} PRIVATE RDVO_EVAL_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
   endif()
 endforeach()
 
@@ -35,5 +34,4 @@ endif()
 # `rdvo eval-odom` against the NumPy re-implementation of kitti-odom-eval (kitti_odom_eval_ref.py, run through
 # /usr/bin/python3; skipped with a message when python3 or numpy is absent).
 rdvo_add_test(eval_odom_ref_test SOURCES odom_ref_test.cc LIBS rdvo_eval LABELS eval TIMEOUT 600)
-target_compile_definitions(eval_odom_ref_test PRIVATE RDVO_EVAL_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 add_dependencies(eval_odom_ref_test rdvo)

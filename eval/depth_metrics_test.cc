@@ -176,7 +176,7 @@ void MakeRandomSet(const std::filesystem::path& dir, int n_images, bool resize, 
 }
 
 nlohmann::json RunReference(const std::filesystem::path& dir, const DepthEvalOptions& o) {
-  const std::string cmd = "/usr/bin/python3 " + std::string(RDVO_EVAL_DIR) + "/depth_metrics_ref.py --pred " +
+  const std::string cmd = "/usr/bin/python3 " + (rdvo::testing::SourceDir() / "eval").string() + "/depth_metrics_ref.py --pred " +
                           (dir / "pred").string() + " --gt " + (dir / "gt").string() + " --crop " +
                           ToString(o.crop) + (o.median_scaling ? " --median-scaling" : "") + " 2>/dev/null";
   const auto r = RunCommand(cmd);

@@ -120,7 +120,7 @@ void CompareOnSequence(const std::string& seq) {
       const nlohmann::json mine = RunJson(RdvoBin() + " eval-odom --json --align " + align + " --gt '" +
                                               gt_path.string() + "' --pred '" + pred + "'",
                                           tmp / "rdvo.json");
-      const nlohmann::json ref = RunJson("/usr/bin/python3 '" + std::string(RDVO_EVAL_DIR) +
+      const nlohmann::json ref = RunJson("/usr/bin/python3 '" + (rdvo::testing::SourceDir() / "eval").string() +
                                              "/kitti_odom_eval_ref.py' --align " + align + " --gt '" +
                                              gt_path.string() + "' --pred '" + pred + "'",
                                          tmp / "ref.json");

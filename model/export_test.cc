@@ -111,7 +111,7 @@ TEST_F(ExportTest, PythonReferenceNetsReproduceOutputs) {
       const auto bytes = torch::pickle_save(c10::IValue(in));
       std::ofstream(input, std::ios::binary).write(bytes.data(), bytes.size());
     }
-    const std::string cmd = std::string(kPython) + " " RDVO_SOURCE_DIR "/bench/model_ref.py --config-json " + config +
+    const std::string cmd = std::string(kPython) + " " + (rdvo::testing::SourceDir() / "bench" / "model_ref.py").string() + " --config-json " + config +
                             " --check-weights " + weights + " --check-input " + input + " --check-output " + output;
     const auto r = rdvo::testing::RunCommand(cmd);
     ASSERT_EQ(r.exit_code, 0) << cmd << "\n" << r.output;

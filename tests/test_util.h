@@ -11,13 +11,22 @@
 
 namespace rdvo::testing {
 
+// The source tree: $RDVO_SOURCE_DIR (set by CTest), else two levels above this test binary's folder
+// (build/<folder>/test -> the tree holding build/).
+inline std::filesystem::path SourceDir() {
+  if (const char* env = std::getenv("RDVO_SOURCE_DIR")) return std::filesystem::path(env);
+  std::error_code ec;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  return ec ? std::filesystem::current_path() : self.parent_path().parent_path().parent_path();
+}
+
 // ../shared/data (or $RDVO_SHARED_DATA); empty when absent.
 inline std::filesystem::path SharedData() {
   namespace fs = std::filesystem;
   if (const char* env = std::getenv("RDVO_SHARED_DATA")) {
     if (fs::is_directory(env)) return fs::path(env);
   }
-  for (const fs::path& p : {fs::path(RDVO_SOURCE_DIR) / ".." / "shared" / "data", fs::path("../shared/data")})
+  for (const fs::path& p : {SourceDir() / ".." / "shared" / "data", fs::path("../shared/data")})
     if (fs::is_directory(p)) return fs::canonical(p);
   return {};
 }

@@ -67,25 +67,24 @@ TEST_F(LearningTest, UnsupervisedLowersPhotometricBy30Percent) {
 }
 
 TEST_F(LearningTest, OverfittingRealKittiWindowsHalvesPhotometric) {
-  // Known not to meet the issue-5 bar (<= 50 % of the initial photometric L1). Measured on 1 thread,
-  // KITTI_sequence_2, 2 windows x 3 frames at 32x104, paper preset, consecutive views:
-  //   150 steps lr 1e-3: 0.0596 -> 0.0565 (-5 %);   250 steps lr 3e-3: 0.0596 -> 0.0562;
-  //   250 steps lr 3e-3 smoothness 0.1: 0.0596 -> 0.0564;   250 steps lr 1e-2: 0.0596 -> 0.0560;
-  //   250 steps lr 3e-3 pose_scale 0.1: 0.1200 -> 0.0548;   500 steps lr 3e-3 pose_scale 0.1 smoothness 0.1:
-  //   0.1200 -> 0.0583. Every setting plateaus near 0.055, i.e. the cause is not the step count or the lr
-  //   (undiagnosed: warp/intrinsics on resized KITTI, or a real floor at this resolution).
-  // RDVO_RUN_KITTI_OVERFIT=1 runs the unchanged assertion.
-  if (std::getenv("RDVO_RUN_KITTI_OVERFIT") == nullptr)
-    GTEST_SKIP() << "KITTI overfit bar (>= 50 % photometric drop) not met: measured 0.0596 -> 0.0565 (150 steps, "
-                    "lr 1e-3), plateau ~0.055 for lr up to 1e-2, 500 steps, smoothness 0.1, pose_scale 0.1; "
-                    "set RDVO_RUN_KITTI_OVERFIT=1 to run the assertion";
+  // Overfitting = fitting the photometric error alone: no smoothness prior. At the paper's weight
+  // (1.0 on unnormalised inverse depth) smoothness flattens the depth map on these frames (spatial
+  // std of xi 0.03 after 300 steps) and the warp can then only remove ~38 % of the error.
+  // Measured on 1 thread, KITTI_sequence_2 frames 0-2 and 3-5 at 32x104, paper preset otherwise:
+  //   smoothness 0, lr 3e-4, 600 steps: 0.0596 -> 0.0248 (-58 %);  400 steps: -> 0.0283;
+  //   smoothness 1, lr 3e-4, 400 steps: -> 0.0370;  lr 1e-3 (any smoothness): stays ~0.055.
+  // The pose net's translations start ~1e-4 (pose_scale 0.01): the error stays flat for ~250 steps
+  // until they grow, then drops (free depth with the ground-truth poses reaches 0.018, so the warp of
+  // resized KITTI frames is not the limit).
   RDVO_REQUIRE_SHARED_DATA(data);
   const auto seq = data / "kitti_odom_seq" / "KITTI_sequence_2";
   auto train = std::make_shared<VectorWindowSource>(
       testing::KittiOdomWindows(seq.string(), 2, 3, 0, 3, Tiny().height, Tiny().width));
   rdvo::testing::TempDir dir("rdvo-learn-kitti");
   Communicator comm;
-  Trainer t(Fast(TrainMode::kUnsupervised, 150, 1e-3), Tiny(), train, nullptr, comm, dir.path().string());
+  TrainOptions o = Fast(TrainMode::kUnsupervised, 600, 3e-4);
+  o.loss.weights.smoothness = 0.0;
+  Trainer t(o, Tiny(), train, nullptr, comm, dir.path().string());
   const auto lo = t.options().loss;
   const double before = Evaluate(t.depth(), t.pose(), *train, lo, Tiny().rotation).at("photometric");
   t.Run();

@@ -3,6 +3,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -38,12 +39,18 @@ SceneWindow RenderSceneWindow(const SceneOptions& o, uint64_t seed) {
   const auto us = torch::arange(W, dopt).view({1, W}).expand({H, W});
   const auto dcx = (us - cx) / fx, dcy = (vs - cy) / fy;  // camera ray (dcx, dcy, 1)
 
-  auto tex = [&](const torch::Tensor& a, const torch::Tensor& b, int k0) {
+  // Texture on a plane, band-limited per pixel: each sinusoid of spatial frequency f (rad/m) is
+  // attenuated by exp(-(f * footprint)^2 / 2), footprint = the metres one pixel spans on the plane
+  // (distance / (focal * cos(incidence))). Without it the ground near the horizon aliases (many
+  // periods per pixel) and even exact depth and poses reproject with a large error.
+  auto tex = [&](const torch::Tensor& a, const torch::Tensor& b, int k0, const torch::Tensor& footprint) {
+    auto att = [&](double f) { return torch::exp(-0.5 * (f * footprint).pow(2)); };
     std::vector<torch::Tensor> ch;
     for (int c = 0; c < 3; ++c) {
       const int k = k0 + 2 * c;
-      ch.push_back(0.5 + 0.22 * torch::sin(freq[k] * a + phase[k]) * torch::cos(freq[k + 1] * b + phase[k + 1]) +
-                   0.18 * torch::sin(1.7 * freq[k + 1] * a - 0.9 * freq[k] * b + phase[k]));
+      const double f1 = std::hypot(freq[k], freq[k + 1]), f2 = std::hypot(1.7 * freq[k + 1], 0.9 * freq[k]);
+      ch.push_back(0.5 + 0.22 * att(f1) * torch::sin(freq[k] * a + phase[k]) * torch::cos(freq[k + 1] * b + phase[k + 1]) +
+                   0.18 * att(f2) * torch::sin(1.7 * freq[k + 1] * a - 0.9 * freq[k] * b + phase[k]));
     }
     return torch::stack(ch, 0);  // [3, H, W]
   };
@@ -73,7 +80,14 @@ SceneWindow RenderSceneWindow(const SceneOptions& o, uint64_t seed) {
     const auto [smin, which] = s.min(0);
     const auto px = ox + smin * dx, py = oy + smin * dy, pz = oz + smin * dz;
     auto img = torch::zeros({3, H, W}, dopt);
-    const torch::Tensor texs[5] = {tex(px, pz, 0), tex(py, pz, 1), tex(py, pz, 2), tex(px, py, 3), tex(px, pz, 4)};
+    const auto ray_len = torch::sqrt(dx * dx + dy * dy + dz * dz);
+    const double focal = std::min(fx, fy);
+    auto footprint = [&](const torch::Tensor& d_normal) {  // |cos(incidence)| = |d . n| / |d|
+      return smin * ray_len / (focal * (d_normal.abs() / ray_len).clamp_min(0.05));
+    };
+    const auto fp_y = footprint(dy), fp_x = footprint(dx), fp_z = footprint(dz);
+    const torch::Tensor texs[5] = {tex(px, pz, 0, fp_y), tex(py, pz, 1, fp_x), tex(py, pz, 2, fp_x),
+                                   tex(px, py, 3, fp_z), tex(px, pz, 4, fp_y)};
     for (int k = 0; k < 5; ++k) img = torch::where((which == k).unsqueeze(0), texs[k], img);
     imgs.push_back(img.clamp(0, 1));
     depths.push_back(smin.unsqueeze(0));  // ray (dcx, dcy, 1) in the camera: parameter = z

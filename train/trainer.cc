@@ -221,31 +221,6 @@ TrainOptions TrainOptions::Preset(const std::string& name) {
   return o;
 }
 
-int64_t StepsPerEpoch(int64_t size, int world, int batch) {
-  if (size <= 0) throw std::invalid_argument("the training set is empty");
-  const int64_t per_step = static_cast<int64_t>(world) * batch;
-  return (size + per_step - 1) / per_step;
-}
-
-std::vector<int64_t> RankWindows(int64_t size, int rank, int world, uint64_t seed, int epoch, bool shuffle,
-                                 int batch) {
-  TORCH_CHECK(world >= 1 && rank >= 0 && rank < world && batch >= 1, "RankWindows: bad rank/world/batch");
-  std::vector<int64_t> order(size);
-  std::iota(order.begin(), order.end(), 0);
-  if (shuffle) {
-    std::mt19937_64 rng(seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(epoch) + 1);
-    for (int64_t i = size - 1; i > 0; --i) {  // Fisher-Yates with our own draw (portable across libstdc++)
-      const int64_t j = static_cast<int64_t>(rng() % static_cast<uint64_t>(i + 1));
-      std::swap(order[i], order[j]);
-    }
-  }
-  const int64_t total = StepsPerEpoch(size, world, batch) * world * batch;
-  std::vector<int64_t> mine;
-  mine.reserve(total / world);
-  for (int64_t k = rank; k < total; k += world) mine.push_back(order[k % size]);
-  return mine;
-}
-
 TrainBatch MakeBatch(const std::vector<TrainWindow>& windows) {
   TORCH_CHECK(!windows.empty(), "MakeBatch: no windows");
   std::vector<torch::Tensor> images, Ks, depths;
@@ -381,6 +356,7 @@ Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::sha
                     w.images.size(3) == model_config_.width,
                 "training windows are ", w.images.sizes(), " but the model config '", model_config_.name,
                 "' expects ", model_config_.height, "x", model_config_.width, " frames");
+    window_frames_ = w.images.size(0);
     if (options_.loss.supervised && !w.depth.defined())
       throw std::invalid_argument("--mode supervised needs ground-truth depth, but the training data has none");
   }
@@ -408,7 +384,9 @@ Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::sha
   auto state = GradientSynchronizer::CollectState({depth_.ptr().get(), pose_.ptr().get()});
   sync_ = std::make_unique<GradientSynchronizer>(state.first, state.second, static_cast<int>(TermNames().size()),
                                                  comm_);
-  steps_per_epoch_ = StepsPerEpoch(train_->size(), comm_.world(), options_.batch);
+  sampler_ = std::make_unique<pipeline::DistributedSampler>(train_->size(), comm_.rank(), comm_.world(),
+                                                            options_.seed, options_.shuffle);
+  steps_per_epoch_ = sampler_->StepsPerEpoch(options_.batch);
   if (!resume_dir.empty()) LoadCheckpoint(resume_dir);
   if (comm_.is_root()) fs::create_directories(out_dir_);
   comm_.Barrier();
@@ -461,16 +439,35 @@ torch::Tensor Trainer::FlatState() const {
   return torch::cat(parts);
 }
 
-Trainer::StepLog Trainer::Step() {
-  if (epoch_windows_for_ != epoch_) {
-    epoch_windows_ = RankWindows(train_->size(), comm_.rank(), comm_.world(), options_.seed, epoch_,
-                                 options_.shuffle, options_.batch);
-    epoch_windows_for_ = epoch_;
+TrainBatch Trainer::NextBatch() {
+  // The queue serves the steps of one epoch in order; anything else (a new epoch, a resumed position)
+  // starts a new one at the current position. Batches depend only on (seed, epoch, step), so
+  // prefetching never changes what a step sees.
+  if (!prefetch_ || prefetch_epoch_ != epoch_ || prefetch_next_step_ != step_in_epoch_) {
+    prefetch_.reset();
+    pipeline::DistributedSampler sampler = *sampler_;
+    sampler.SetEpoch(epoch_);
+    const int64_t first = step_in_epoch_, batch = options_.batch;
+    std::shared_ptr<const WindowSource> source = train_;
+    prefetch_ = std::make_unique<pipeline::PrefetchQueue<TrainBatch>>(
+        [sampler, first, batch, source](int64_t k) {
+          std::vector<TrainWindow> windows;
+          for (int64_t index : sampler.BatchIndices(first + k, batch)) windows.push_back(source->Get(index));
+          return MakeBatch(windows);
+        },
+        steps_per_epoch_ - first, /*capacity=*/2);
+    prefetch_epoch_ = epoch_;
+    prefetch_next_step_ = step_in_epoch_;
   }
+  auto next = prefetch_->Next();
+  TORCH_CHECK(next.has_value(), "the prefetch queue ended before step ", step_in_epoch_, " of epoch ", epoch_);
+  ++prefetch_next_step_;
+  return std::move(*next);
+}
+
+Trainer::StepLog Trainer::Step() {
   const double t0 = Now();
-  std::vector<TrainWindow> windows;
-  for (int b = 0; b < options_.batch; ++b) windows.push_back(train_->Get(epoch_windows_.at(step_in_epoch_ * options_.batch + b)));
-  const TrainBatch batch = MakeBatch(windows);
+  const TrainBatch batch = NextBatch();
 
   LossOptions lo = options_.loss;
   lo.reprojection.multi_view = MultiViewNow();
@@ -580,6 +577,7 @@ std::string Trainer::SaveCheckpoint() {
     state["sampler"] = {{"dataset_size", train_->size()},
                         {"epoch", epoch_},
                         {"position", step_in_epoch_ * options_.batch},
+                        {"world", comm_.world()},
                         {"steps_per_epoch", steps_per_epoch_},
                         {"seed", options_.seed},
                         {"shuffle", options_.shuffle}};
@@ -607,7 +605,7 @@ Trainer::Summary Trainer::Run() {
   run_start_ = Now();
   run_start_step_ = global_step_;
   const int64_t frames_per_step =
-      static_cast<int64_t>(comm_.world()) * options_.batch * train_->Get(0).images.size(0);
+      static_cast<int64_t>(comm_.world()) * options_.batch * window_frames_;
   bool saved_now = false;
   while (global_step_ < total_steps && epoch_ < options_.epochs) {
     const StepLog log = Step();

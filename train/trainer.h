@@ -2,7 +2,8 @@
 // losses, one fused gradient allreduce per step, Adam, atomic checkpoints and exact resume.
 //
 // Data parallelism: every rank holds the same weights (rank 0 broadcasts parameters and buffers at
-// start), reads its own windows (RankWindows: an equal count per rank), computes the loss of its
+// start), reads its own windows (pipeline::DistributedSampler: an equal count per rank, batches built
+// one step ahead on a background thread by pipeline::PrefetchQueue), computes the loss of its
 // batch, and GradientSynchronizer averages gradients + BN running statistics in one allreduce.
 // Determinism: the window order is a pure function of (seed, epoch); steps run in a fixed order on
 // fixed thread counts, so 2K steps straight == K steps + checkpoint + --resume + K steps, bit for bit.
@@ -22,6 +23,8 @@
 #include "model/config.h"
 #include "model/depth_net.h"
 #include "model/pose_net.h"
+#include "pipeline/prefetcher.h"
+#include "pipeline/sampler.h"
 #include "train/comm.h"
 #include "train/losses.h"
 
@@ -80,13 +83,6 @@ class VectorWindowSource : public WindowSource {
  private:
   std::vector<TrainWindow> windows_;
 };
-
-// The windows of `rank` for `epoch`: a seeded permutation of [0, size) (identity when !shuffle),
-// padded by wrap-around to a multiple of world * batch, then every world-th starting at rank. Every
-// rank gets the same count (StepsPerEpoch * batch).
-std::vector<int64_t> RankWindows(int64_t size, int rank, int world, uint64_t seed, int epoch, bool shuffle,
-                                 int batch);
-int64_t StepsPerEpoch(int64_t size, int world, int batch);
 
 struct TrainBatch {
   torch::Tensor images;  // [B, T, 3, H, W]
@@ -149,6 +145,7 @@ class Trainer {
 
  private:
   void LoadCheckpoint(const std::string& dir);
+  TrainBatch NextBatch();
   void Log(const StepLog& log, double frames_per_s);
   bool MultiViewNow() const { return epoch_ >= options_.consecutive_epochs; }
 
@@ -167,8 +164,12 @@ class Trainer {
   int64_t global_step_ = 0;
   int64_t skipped_steps_ = 0;
   int64_t steps_per_epoch_ = 0;
-  std::vector<int64_t> epoch_windows_;
-  int epoch_windows_for_ = -1;
+  int64_t window_frames_ = 0;  // frames per training window (for frames/s)
+  std::unique_ptr<pipeline::DistributedSampler> sampler_;
+  // Batches of the current epoch from prefetch_first_step_ on, built on a background thread.
+  std::unique_ptr<pipeline::PrefetchQueue<TrainBatch>> prefetch_;
+  int prefetch_epoch_ = -1;
+  int64_t prefetch_next_step_ = -1;
   nlohmann::json last_metrics_;
   double run_start_ = 0;
   int64_t run_start_step_ = 0;

@@ -5,10 +5,13 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
 #include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <set>
+#include <vector>
 
 #include "model/checkpoint.h"
 #include "tests/test_util.h"
@@ -69,18 +72,51 @@ TEST_F(TrainerTest, PresetsMatchTheIssue) {
   EXPECT_THROW(bad.Check(), std::invalid_argument);
 }
 
-TEST_F(TrainerTest, RankWindowsAreEqualDisjointAndDeterministic) {
-  const int64_t n = 7;
-  EXPECT_EQ(StepsPerEpoch(n, 2, 2), 2);
-  const auto r0 = RankWindows(n, 0, 2, 5, 0, true, 2), r1 = RankWindows(n, 1, 2, 5, 0, true, 2);
-  ASSERT_EQ(r0.size(), 4u);
-  ASSERT_EQ(r1.size(), 4u);
-  std::set<int64_t> all(r0.begin(), r0.end());
-  all.insert(r1.begin(), r1.end());
-  EXPECT_EQ(all.size(), 7u);  // 8 slots, 7 windows: one wraps around
-  EXPECT_EQ(RankWindows(n, 0, 2, 5, 0, true, 2), r0);
-  EXPECT_NE(RankWindows(n, 0, 2, 5, 1, true, 2), r0);
-  EXPECT_EQ(RankWindows(4, 1, 2, 5, 0, false, 1), (std::vector<int64_t>{1, 3}));
+// Records which windows were read, in order (the prefetch thread calls Get).
+class RecordingSource : public WindowSource {
+ public:
+  explicit RecordingSource(std::shared_ptr<const WindowSource> inner) : inner_(std::move(inner)) {}
+  int64_t size() const override { return inner_->size(); }
+  TrainWindow Get(int64_t index) const override {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      reads_.push_back(index);
+    }
+    return inner_->Get(index);
+  }
+  std::vector<int64_t> reads() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return reads_;
+  }
+
+ private:
+  std::shared_ptr<const WindowSource> inner_;
+  mutable std::mutex mutex_;
+  mutable std::vector<int64_t> reads_;
+};
+
+// The trainer reads the windows pipeline::DistributedSampler gives this rank, batch by batch, in step
+// order, across an epoch boundary and after a resume (the prefetch queue restarts at the position).
+TEST_F(TrainerTest, ReadsTheSamplersBatchesInStepOrder) {
+  auto data = std::make_shared<RecordingSource>(Data(5));
+  rdvo::testing::TempDir dir("rdvo-train-sampler");
+  Communicator comm;
+  TrainOptions o = Options(4);
+  o.batch = 2;  // 5 windows, 1 rank, batch 2: 3 steps per epoch, the last one wraps around
+  Trainer t(o, Tiny(), data, nullptr, comm, dir.path().string());
+  t.Run();
+  pipeline::DistributedSampler sampler(5, 0, 1, o.seed, o.shuffle);
+  std::vector<int64_t> expected;
+  for (int epoch = 0; epoch < 2; ++epoch) {
+    sampler.SetEpoch(epoch);
+    for (int64_t step = 0; step < sampler.StepsPerEpoch(2); ++step)
+      for (int64_t i : sampler.BatchIndices(step, 2)) expected.push_back(i);
+  }
+  expected.resize(8);  // 4 steps x 2 windows
+  const auto reads = data->reads();
+  ASSERT_GE(reads.size(), 8u + 1u);  // + Get(0) in the constructor
+  EXPECT_EQ(std::vector<int64_t>(reads.begin() + 1, reads.begin() + 9), expected);
+  EXPECT_NE(sampler.Permutation(0), sampler.Permutation(1));  // epochs are shuffled differently
 }
 
 TEST_F(TrainerTest, CheckpointHoldsEverythingAndResumeIsBitIdentical) {
@@ -146,6 +182,41 @@ TEST_F(TrainerTest, ResumeRefusesAMismatchedModelConfig) {
   }
   EXPECT_THROW(Trainer(Options(2), Tiny(), data, nullptr, comm, dir.path().string(), (dir / "nothing").string()),
                std::runtime_error);
+}
+
+// --val-data: every val_every steps rank 0 appends the held-out depth metrics to metrics.jsonl, and
+// the checkpoint's last_metrics carries the newest; validation leaves the nets in training mode.
+TEST_F(TrainerTest, ValidationMetricsEveryKSteps) {
+  const auto data = Data(2);
+  const auto val = Data(1, /*seed=*/99);
+  rdvo::testing::TempDir dir("rdvo-train-val");
+  Communicator comm;
+  TrainOptions o = Options(4);
+  o.val_every = 2;
+  Trainer t(o, Tiny(), data, val, comm, dir.path().string());
+  const auto summary = t.Run();
+  EXPECT_TRUE(t.depth()->is_training());
+  EXPECT_TRUE(t.pose()->is_training());
+  std::vector<int64_t> val_steps;
+  std::ifstream metrics(dir.path() / "metrics.jsonl");
+  nlohmann::json last;
+  for (std::string line; std::getline(metrics, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (!j.contains("val")) continue;
+    val_steps.push_back(j.at("step").get<int64_t>());
+    for (const char* key : {"photometric", "depth_l1", "abs_rel", "a1"}) {
+      ASSERT_TRUE(j["val"].contains(key)) << key << " missing in " << line;
+      EXPECT_TRUE(std::isfinite(j["val"][key].get<double>())) << line;
+    }
+    EXPECT_GT(j["val"]["depth_l1"].get<double>(), 0.0);
+    last = j["val"];
+  }
+  EXPECT_EQ(val_steps, (std::vector<int64_t>{2, 4}));
+  // The held-out numbers are those of the held-out windows, not of the training ones.
+  const auto on_val = Evaluate(t.depth(), t.pose(), *val, t.options().loss, Tiny().rotation);
+  EXPECT_NEAR(last["depth_l1"].get<double>(), on_val.at("depth_l1"), 1e-9);
+  const auto state = nlohmann::json::parse(std::ifstream(fs::path(summary.last_checkpoint) / "trainer_state.json"));
+  EXPECT_NEAR(state["last_metrics"]["val"]["depth_l1"].get<double>(), on_val.at("depth_l1"), 1e-9);
 }
 
 TEST_F(TrainerTest, StopSignalCheckpointsAndExits) {
