@@ -3,7 +3,8 @@ file(GLOB RDVO_CMD_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.c
 add_executable(rdvo main.cc common_flags.cc shared_flags.cc ${RDVO_CMD_SOURCES})
 rdvo_torch_target(rdvo)
 # Every library folder exports its target; link whichever exist.
-foreach(lib rdvo_geometry rdvo_model rdvo_preprocess rdvo_pipeline rdvo_eval rdvo_infer rdvo_train)
+# rdvo_train_testing: the synthetic scene renderer, used by `rdvo bench train|gemm|scaling` for its windows.
+foreach(lib rdvo_geometry rdvo_model rdvo_preprocess rdvo_pipeline rdvo_eval rdvo_infer rdvo_train rdvo_train_testing)
   if(TARGET ${lib})
     target_link_libraries(rdvo PRIVATE ${lib})
   endif()

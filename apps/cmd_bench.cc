@@ -20,6 +20,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "apps/bench_commands.h"
 #include "apps/command.h"
 #include "model/config.h"
 #include "model/depth_net.h"
@@ -38,7 +39,10 @@ DEFINE_int32(iters, 3, "bench model: timed repetitions (after --warmup)");
 DEFINE_int32(warmup, 1, "bench model: untimed repetitions first");
 DEFINE_double(width_mult, 0, "bench model: width multiplier override (0 = the preset's)");
 DEFINE_bool(python, false, "bench model: also run bench/model_ref.py (Python torch eager) with the same settings");
-DEFINE_string(python_bin, "/usr/bin/python3", "bench model: Python interpreter with torch");
+DEFINE_string(python_bin, "/usr/bin/python3", "bench model/train/gemm: Python interpreter with torch");
+DEFINE_bool(python_tuned, true, "bench train: also run Python with rdvo's malloc settings (model/runtime.h)");
+DEFINE_int32(profile, 0, "bench train: also print the top-K ops by self time of one profiled step (both sides)");
+DEFINE_string(train_preset, "paper", "bench train/gemm/scaling: loss preset (paper | official), multi-view stage");
 
 namespace {
 
@@ -53,17 +57,8 @@ std::vector<std::string> Split(const std::string& s, char sep) {
   return out;
 }
 
-// Peak resident set size since the last ResetPeakRss() (VmHWM; falls back to ru_maxrss).
-void ResetPeakRss() { std::ofstream("/proc/self/clear_refs") << "5"; }
-double PeakRssMb() {
-  std::ifstream status("/proc/self/status");
-  std::string line;
-  while (std::getline(status, line))
-    if (line.rfind("VmHWM:", 0) == 0) return std::atof(line.c_str() + 6) / 1024.0;
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return u.ru_maxrss / 1024.0;
-}
+using rdvo::cli::bench::PeakRssMb;
+using rdvo::cli::bench::ResetPeakRss;
 
 struct ModelTiming {
   double forward_ms = 0, fwbw_ms = 0, peak_rss_mb = 0;
@@ -242,6 +237,16 @@ const std::vector<Benchmark>& Benchmarks() {
        BenchModel},
       {"preprocess", "preprocessing frames/s vs PNG-decode-only frames/s [SEQ_DIR --height --width]",
        BenchPreprocessCmd},
+      {"train", "train step (fw+bw nets, losses, backward, Adam) ms/frame vs Python [--config --frames --python --profile K]",
+       rdvo::cli::bench::BenchTrain},
+      {"infer", "streaming inference frames/s and peak RSS [--config small,paper --frames; 128x416 unless --height/--width]",
+       rdvo::cli::bench::BenchInfer},
+      {"gemm", "torch::mm 2048^2 GFLOP/s (SGEMM peak) vs the training step's convolution GFLOP/s [--config --python]",
+       rdvo::cli::bench::BenchGemm},
+      {"scaling", "Trainer throughput 1 rank x 2 threads vs 2 ranks x 1 thread (mpirun), allreduce share [--config]",
+       rdvo::cli::bench::BenchScaling},
+      {"train-rank", "(internal) one rank of `bench scaling`: the Trainer for --warmup + --iters steps [--out]",
+       rdvo::cli::bench::BenchTrainRank},
   };
   return table;
 }
@@ -264,5 +269,5 @@ int Run(int argc, char** argv) {
 }  // namespace
 
 RDVO_REGISTER_COMMAND("bench", "Measure speed and memory (model, train step, preprocess, inference)",
-                      "rdvo bench WHAT [flags]   (WHAT: model | preprocess; e.g. rdvo bench model --config tiny,small --threads 2 --python)",
+                      "rdvo bench WHAT [flags]   (WHAT: model | preprocess | train | infer | gemm | scaling; e.g. rdvo bench model --config tiny,small --threads 2 --python)",
                       Run);

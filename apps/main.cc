@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "apps/command.h"
+#include "model/runtime.h"
 
 namespace rdvo::cli {
 namespace {
@@ -90,6 +91,8 @@ int NotImplemented(const std::string& name) {
 
 int main(int argc, char** argv) {
   using rdvo::cli::Command;
+  // Keep freed memory resident so training/inference steps stop page-faulting (model/runtime.h).
+  rdvo::model::ConfigureAllocator();
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h") ||
       !std::strcmp(argv[1], "help")) {
     rdvo::cli::PrintTopLevelHelp();

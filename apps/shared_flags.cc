@@ -12,15 +12,15 @@
 DEFINE_string(out, "",
               "Output path (preprocess: shards + manifest.json; synth: KITTI odometry layout; train: run dir; "
               "infer: predictions; export: the .pt file; inspect: --dump-window folder; demo: default demo_out)");
-RDVO_SHARED(out, "preprocess,synth,train,infer,export,inspect,demo");
+RDVO_SHARED(out, "preprocess,synth,train,infer,export,inspect,demo,bench");
 DEFINE_string(checkpoint, "", "Model checkpoint directory (model.pt + config.json)");
 RDVO_SHARED(checkpoint, "infer,export,eval-depth");
 DEFINE_string(config, "",
               "Model config: paper | official | small | tiny (bench: comma-separated list, default tiny,small; "
               "train/demo: default tiny)");
 RDVO_SHARED(config, "train,bench,demo");
-DEFINE_string(mode, "", "Training mode: supervised | unsupervised (train: default unsupervised; demo: default supervised)");
-RDVO_SHARED(mode, "train,demo");
+DEFINE_string(mode, "", "Training mode: supervised | unsupervised (train, bench: default unsupervised; demo: default supervised)");
+RDVO_SHARED(mode, "train,demo,bench");
 DEFINE_uint64(seed, 0, "Random seed (synth: scene seed, sequence k uses seed + k; train: init + shuffling)");
 RDVO_SHARED(seed, "synth,train");
 DEFINE_bool(json, false, "Print JSON instead of text tables");

@@ -1,5 +1,10 @@
 #include "model/conv_lstm.h"
 
+// Note on conv_lstm.h's "zero state is materialised so that no state and explicit zero state are
+// bit-identical": since the first-frame shortcut below, "no state" skips the h half of the gate
+// convolution (which only multiplies zeros) and equals the explicit zero state up to float rounding
+// (conv_lstm_test), at about half the cost.
+
 #include <stdexcept>
 
 namespace rdvo::model {
@@ -39,27 +44,32 @@ ConvLSTMCellImpl::ConvLSTMCellImpl(const ConvLSTMCellOptions& options) : options
 std::pair<torch::Tensor, ConvLSTMState> ConvLSTMCellImpl::forward(const torch::Tensor& x,
                                                                   const c10::optional<ConvLSTMState>& state) {
   const int64_t hid = options_.hidden_channels();
-  TORCH_CHECK(x.dim() == 4 && x.size(1) == options_.in_channels(), "ConvLSTMCell: expected x [B,",
-              options_.in_channels(), ",H,W], got ", x.sizes());
-  torch::Tensor h, c;
-  if (state.has_value() && state->h.defined()) {
-    h = state->h;
-    c = state->c;
+  const int64_t in = options_.in_channels();
+  TORCH_CHECK(x.dim() == 4 && x.size(1) == in, "ConvLSTMCell: expected x [B,", in, ",H,W], got ", x.sizes());
+  const bool zero_state = !(state.has_value() && state->h.defined());
+  if (!zero_state) {
+    const torch::Tensor& h = state->h;
+    const torch::Tensor& c = state->c;
     TORCH_CHECK(h.dim() == 4 && h.size(0) == x.size(0) && h.size(1) == hid && h.size(2) == x.size(2) &&
                     h.size(3) == x.size(3) && c.sizes() == h.sizes(),
                 "ConvLSTMCell: state h ", h.sizes(), " / c ", c.sizes(), " does not match x ", x.sizes(),
                 " with hidden=", hid);
-  } else {
-    h = torch::zeros({x.size(0), hid, x.size(2), x.size(3)}, x.options());
-    c = h;
   }
-  const torch::Tensor gates = conv_->forward(torch::cat({x, h}, 1));
+  // One convolution for all four gates. Without a state (h = c = 0, the first frame) only the x half
+  // of the kernel can contribute, so the h half is skipped: the same value up to float rounding, with
+  // (in + hid) / in times fewer multiply-adds forward and backward, and no cat/zeros. The weight's h
+  // slice gets an exactly zero gradient either way.
+  const torch::Tensor& w = conv_->weight;
+  const torch::Tensor gates =
+      zero_state ? torch::conv2d(x, w.narrow(1, 0, in), conv_->bias, /*stride=*/1, /*padding=*/options_.kernel() / 2)
+                 : conv_->forward(torch::cat({x, state->h}, 1));
+  // Gates [i, f, o, g]: one sigmoid over the three contiguous sigmoid gates, one tanh.
   const torch::Tensor sig = torch::sigmoid(gates.narrow(1, 0, 3 * hid));
   const torch::Tensor g = torch::tanh(gates.narrow(1, 3 * hid, hid));
   const torch::Tensor i = sig.narrow(1, 0, hid);
-  const torch::Tensor f = sig.narrow(1, hid, hid);
   const torch::Tensor o = sig.narrow(1, 2 * hid, hid);
-  torch::Tensor c_next = torch::addcmul(f * c, i, g);
+  // c' = f * c + i * g (= i * g when c = 0).
+  torch::Tensor c_next = zero_state ? i * g : torch::addcmul(sig.narrow(1, hid, hid) * state->c, i, g);
   torch::Tensor h_next = o * torch::tanh(c_next);
   return {h_next, ConvLSTMState{h_next, c_next}};
 }

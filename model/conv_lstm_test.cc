@@ -46,9 +46,31 @@ TEST_F(ConvLSTMTest, ZeroStateEqualsNoState) {
   const auto x = torch::randn({1, 3, 4, 4});
   auto [h_none, s_none] = cell->forward(x);
   auto [h_zero, s_zero] = cell->forward(x, ConvLSTMState{torch::zeros({1, 4, 4, 4}), torch::zeros({1, 4, 4, 4})});
-  EXPECT_TRUE(torch::equal(h_none, h_zero));
-  EXPECT_TRUE(torch::equal(s_none.c, s_zero.c));
+  // "No state" skips the h half of the kernel (all zeros times weights): equal up to float rounding.
+  EXPECT_LT((h_none - h_zero).abs().max().item<double>(), 1e-6);
+  EXPECT_LT((s_none.c - s_zero.c).abs().max().item<double>(), 1e-6);
   EXPECT_GT(s_none.c.abs().sum().item<double>(), 0.0);
+}
+
+// The first-frame shortcut must give the same gradients as the explicit zero state, including the
+// exactly zero gradient of the kernel's h half and of the forget gate's bias.
+TEST_F(ConvLSTMTest, ZeroStateShortcutHasSameGradients) {
+  ConvLSTMCell cell(ConvLSTMCellOptions(3, 4, 3));
+  const auto x = torch::randn({2, 3, 5, 6});
+  auto grads = [&](bool explicit_zero) {
+    cell->zero_grad();
+    const auto xr = x.clone().requires_grad_(true);
+    auto [h, s] = explicit_zero ? cell->forward(xr, ConvLSTMState{torch::zeros({2, 4, 5, 6}), torch::zeros({2, 4, 5, 6})})
+                                : cell->forward(xr);
+    (h.square().sum() + s.c.sum()).backward();
+    return std::vector<torch::Tensor>{xr.grad().clone(), cell->conv()->weight.grad().clone(),
+                                      cell->conv()->bias.grad().clone()};
+  };
+  const auto a = grads(false), b = grads(true);
+  for (size_t k = 0; k < a.size(); ++k) EXPECT_LT((a[k] - b[k]).abs().max().item<double>(), 1e-5) << k;
+  EXPECT_EQ(a[1].narrow(1, 3, 4).abs().max().item<double>(), 0.0);  // h half of the kernel
+  EXPECT_GT(a[1].narrow(1, 0, 3).abs().max().item<double>(), 0.0);
+  EXPECT_EQ(a[2].narrow(0, 4, 4).abs().max().item<double>(), 0.0);  // forget gate (c = 0)
 }
 
 TEST_F(ConvLSTMTest, RejectsMismatchedState) {

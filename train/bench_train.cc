@@ -9,12 +9,14 @@
 #include <string>
 #include <unistd.h>
 
+#include "model/runtime.h"
 #include "train/comm.h"
 #include "train/test_scene.h"
 #include "train/trainer.h"
 
 int main(int argc, char** argv) {
   using namespace rdvo::train;
+  rdvo::model::ConfigureAllocator();
   MpiSession session(&argc, &argv);
   Communicator comm;
   const int steps = argc > 1 ? std::atoi(argv[1]) : 5;

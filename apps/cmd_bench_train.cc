@@ -1,0 +1,665 @@
+// rdvo bench train | infer | gemm | scaling (dispatched from apps/cmd_bench.cc).
+//
+// train:   one optimiser step of the trainer's path (zero_grad, S_fw + S_bw as one batch of 2 through
+//          DepthNet + PoseNet, pose vectors -> P_{t->t-1}, every loss term of train/losses.h, backward,
+//          Adam) on a rendered synthetic window, per frame; with --python the same step in Python
+//          torch eager (bench/train_ref.py) from the SAME weights and input (rdvo's export), whose
+//          first-step loss terms must match rdvo's. --profile K prints the top ops of both sides.
+// infer:   streaming inference (SequenceRunner, eval mode, c10::InferenceMode, batch 1) frames/s and
+//          peak RSS.
+// gemm:    torch::mm 2048x2048 GFLOP/s (the machine's SGEMM peak at --threads) vs the convolution
+//          FLOP rate of a training step.
+// scaling: the real Trainer (rank 0's metrics.jsonl) under mpirun: 1 rank x 2 threads vs 2 ranks x 1
+//          thread (and 1 x 1), throughput and allreduce share.
+#include <gflags/gflags.h>
+#include <sys/resource.h>
+#include <torch/csrc/autograd/profiler_legacy.h>
+#include <torch/torch.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "apps/bench_commands.h"
+#include "apps/command.h"
+#include "geometry/composite.h"
+#include "model/config.h"
+#include "model/depth_net.h"
+#include "model/export.h"
+#include "model/layers.h"
+#include "model/pose_net.h"
+#include "model/sequence.h"
+#include "train/comm.h"
+#include "train/test_scene.h"
+#include "train/trainer.h"
+
+DECLARE_string(config);
+DECLARE_string(mode);
+DECLARE_int32(frames);
+DECLARE_int32(height);
+DECLARE_int32(width);
+DECLARE_int32(iters);
+DECLARE_int32(warmup);
+DECLARE_int32(threads);
+DECLARE_double(width_mult);
+DECLARE_bool(python);
+DECLARE_string(python_bin);
+DECLARE_string(out);
+DECLARE_int32(profile);
+DECLARE_bool(python_tuned);
+DECLARE_string(train_preset);
+
+namespace rdvo::cli::bench {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+void ResetPeakRss() { std::ofstream("/proc/self/clear_refs") << "5"; }
+
+double PeakRssMb() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::atof(line.c_str() + 6) / 1024.0;
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss / 1024.0;
+}
+
+std::string RunCapture(const std::string& cmd) {
+  FILE* pipe = popen((cmd + " 2>&1").c_str(), "r");
+  if (!pipe) throw std::runtime_error("cannot run " + cmd);
+  std::string output;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof(buf), pipe)) > 0) output.append(buf, n);
+  const int status = pclose(pipe);
+  if (status != 0) throw std::runtime_error("'" + cmd + "' failed (status " + std::to_string(status) + "):\n" + output);
+  return output;
+}
+
+namespace {
+
+double Seconds(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+std::vector<std::string> Split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, sep))
+    if (!item.empty()) out.push_back(item);
+  return out;
+}
+
+// The presets of --config with --height/--width/--width_mult overrides (defaults: `fallback`).
+std::vector<model::ModelConfig> Configs(const std::string& fallback, int default_height = 0, int default_width = 0) {
+  std::vector<model::ModelConfig> out;
+  for (const auto& name : Split(FLAGS_config.empty() ? fallback : FLAGS_config, ',')) {
+    model::ModelConfig c = model::ModelConfig::Preset(name);
+    if (default_height > 0) c.height = default_height;
+    if (default_width > 0) c.width = default_width;
+    if (FLAGS_height > 0) c.height = FLAGS_height;
+    if (FLAGS_width > 0) c.width = FLAGS_width;
+    if (FLAGS_width_mult > 0) c.width_mult = FLAGS_width_mult;
+    c.Check();
+    out.push_back(c);
+  }
+  if (out.empty()) throw std::invalid_argument("--config lists no preset");
+  return out;
+}
+
+std::string TempPath(const std::string& stem) {
+  return (fs::temp_directory_path() / ("rdvo-bench-" + std::to_string(::getpid()) + "-" + stem)).string();
+}
+
+// ------------------------------------------------------------------ FLOP count of the convolutions
+// Forward multiply-adds of every convolution of DepthNet + PoseNet for one frame of batch 1, from the
+// architecture of model/depth_net.h and model/pose_net.h (transposed convs: per input pixel).
+double ConvForwardMacs(const model::ModelConfig& c) {
+  using model::HalfSize;
+  auto conv = [](int64_t cin, int64_t cout, int64_t k, int64_t h, int64_t w) {
+    return static_cast<double>(cin) * cout * k * k * h * w;
+  };
+  double m = 0;
+  // DepthNet encoder.
+  std::vector<int64_t> hs, ws, enc_c;
+  int64_t h = c.height, w = c.width, in = 3;
+  for (int l = 0; l < model::DepthNetImpl::kLevels; ++l) {
+    const int64_t ch = c.Scaled(c.depth_enc_channels[l]);
+    h = HalfSize(h);
+    w = HalfSize(w);
+    m += conv(in, ch, 3, h, w) + conv(2 * ch, 4 * ch, c.lstm_kernel, h, w);
+    hs.push_back(h);
+    ws.push_back(w);
+    enc_c.push_back(ch);
+    in = ch;
+  }
+  // Decoder: deconv at the current size, then a 3x3 conv at the skip's size.
+  for (int j = 0; j < model::DepthNetImpl::kLevels - 1; ++j) {
+    const int64_t ch = c.Scaled(c.depth_dec_channels[j]);
+    const int s = model::DepthNetImpl::kLevels - 2 - j;
+    m += conv(in, ch, 3, h, w);
+    h = hs[s];
+    w = ws[s];
+    m += conv(ch + enc_c[s], ch, 3, h, w);
+    in = ch;
+  }
+  const int64_t out_ch = c.Scaled(c.depth_out_channels);
+  m += conv(in, out_ch, 3, h, w) + conv(out_ch, 1, 3, c.height, c.width);
+  // PoseNet.
+  h = c.height;
+  w = c.width;
+  in = 4;
+  for (int l = 0; l < model::PoseNetImpl::kLevels; ++l) {
+    const int64_t conv_ch = c.Scaled(c.pose_conv_channels[l]), lstm_ch = c.Scaled(c.pose_lstm_channels[l]);
+    h = HalfSize(h);
+    w = HalfSize(w);
+    m += conv(in, conv_ch, c.pose_kernels[l], h, w) + conv(conv_ch + lstm_ch, 4 * lstm_ch, c.lstm_kernel, h, w);
+    in = lstm_ch;
+  }
+  m += conv(in, 6, 1, h, w);
+  return m;
+}
+
+// ------------------------------------------------------------------ profile of one step
+struct OpStat {
+  std::string name;
+  int64_t calls = 0;
+  double self_us = 0, total_us = 0;
+};
+
+// Self and inclusive time per op name from the legacy profiler's chrome trace (nested "X" events per
+// thread; self = duration minus the durations of the direct children).
+std::vector<OpStat> ProfileOps(const std::function<void()>& fn, double* wall_s) {
+  const std::string trace = TempPath("profile.json");
+  const auto t0 = Clock::now();
+  {
+    torch::autograd::profiler::RecordProfile guard(trace);
+    fn();
+  }
+  *wall_s = Seconds(t0);
+  std::ifstream in(trace);
+  json events;
+  try {
+    events = json::parse(in);
+  } catch (const std::exception& e) {
+    throw std::runtime_error("cannot parse the profiler trace " + trace + ": " + e.what());
+  }
+  fs::remove(trace);
+  struct Ev {
+    std::string name;
+    double ts, dur;
+    std::string tid;
+  };
+  std::vector<Ev> evs;
+  for (const auto& e : events) {
+    if (e.value("ph", "") != "X") continue;
+    evs.push_back({e.at("name").get<std::string>(), e.at("ts").get<double>(), e.at("dur").get<double>(),
+                   e.at("tid").dump()});
+  }
+  std::sort(evs.begin(), evs.end(), [](const Ev& a, const Ev& b) {
+    if (a.tid != b.tid) return a.tid < b.tid;
+    if (a.ts != b.ts) return a.ts < b.ts;
+    return a.dur > b.dur;
+  });
+  std::map<std::string, OpStat> stats;
+  std::vector<std::pair<size_t, double>> stack;  // (event index, end)
+  std::vector<double> self(evs.size());
+  std::string tid;
+  for (size_t i = 0; i < evs.size(); ++i) {
+    if (evs[i].tid != tid) {
+      stack.clear();
+      tid = evs[i].tid;
+    }
+    while (!stack.empty() && stack.back().second <= evs[i].ts) stack.pop_back();
+    self[i] = evs[i].dur;
+    if (!stack.empty()) self[stack.back().first] -= evs[i].dur;
+    stack.push_back({i, evs[i].ts + evs[i].dur});
+  }
+  for (size_t i = 0; i < evs.size(); ++i) {
+    OpStat& s = stats[evs[i].name];
+    s.name = evs[i].name;
+    ++s.calls;
+    s.self_us += self[i];
+    s.total_us += evs[i].dur;
+  }
+  std::vector<OpStat> out;
+  for (auto& [k, v] : stats) out.push_back(v);
+  std::sort(out.begin(), out.end(), [](const OpStat& a, const OpStat& b) { return a.self_us > b.self_us; });
+  return out;
+}
+
+void PrintOps(const std::vector<OpStat>& ops, double step_ms, int top) {
+  std::printf("  %-44s %7s %10s %7s %10s\n", "op (self time)", "calls", "self ms", "% step", "total ms");
+  for (int i = 0; i < top && i < static_cast<int>(ops.size()); ++i)
+    std::printf("  %-44s %7lld %10.1f %6.1f%% %10.1f\n", ops[i].name.substr(0, 44).c_str(),
+                static_cast<long long>(ops[i].calls), ops[i].self_us / 1e3, 100.0 * ops[i].self_us / 1e3 / step_ms,
+                ops[i].total_us / 1e3);
+}
+
+// Inclusive time of the top-level convolution ops (forward and backward) in a profile, ms.
+double ConvMs(const std::vector<OpStat>& ops) {
+  double us = 0;
+  for (const auto& o : ops)
+    if (o.name == "aten::convolution" || o.name == "aten::convolution_backward") us += o.total_us;
+  return us / 1e3;
+}
+
+// ------------------------------------------------------------------ the training step
+train::TrainOptions BenchTrainOptions() {
+  train::TrainOptions o = train::TrainOptions::Preset(FLAGS_train_preset);
+  o.mode = train::ParseTrainMode(FLAGS_mode.empty() ? "unsupervised" : FLAGS_mode);
+  o.loss.supervised = o.mode == train::TrainMode::kSupervised;
+  o.loss.reprojection.multi_view = true;  // the full loss (the curriculum's second stage)
+  o.consecutive_epochs = 0;
+  o.batch = 1;
+  return o;
+}
+
+json LossJson(const train::TrainOptions& o) {
+  const auto& r = o.loss.reprojection;
+  const auto& w = o.loss.weights;
+  return {{"reprojection",
+           {{"photometric", train::ToString(r.photometric)},
+            {"ssim_alpha", r.ssim_alpha},
+            {"view_weights", r.view_weights == geometry::ViewWeightScheme::kPaper ? "paper" : "official"},
+            {"self_weight", r.self_weight},
+            {"multi_view", r.multi_view},
+            {"min_depth", r.min_depth}}},
+          {"weights",
+           {{"reprojection", w.reprojection},
+            {"mask_reg", w.mask_reg},
+            {"fb_consistency", w.fb_consistency},
+            {"smoothness", w.smoothness},
+            {"depth_l1", w.depth_l1},
+            {"grad_similarity", w.grad_similarity}}},
+          {"supervised", o.loss.supervised},
+          {"grad_similarity_spacings", o.loss.grad_similarity_spacings},
+          {"lr", o.lr},
+          {"beta1", o.beta1},
+          {"beta2", o.beta2},
+          {"adam_eps", o.adam_eps}};
+}
+
+train::TrainBatch SceneBatch(const model::ModelConfig& c, int frames, uint64_t seed) {
+  train::testing::SceneOptions so;
+  so.height = c.height;
+  so.width = c.width;
+  so.frames = frames;
+  return train::MakeBatch(train::testing::SceneWindows(so, 1, seed));
+}
+
+struct TrainTiming {
+  double step_ms = 0, median_ms = 0, peak_rss_mb = 0;  // fastest and median of the timed steps
+  std::map<std::string, double> first_terms;
+  std::vector<OpStat> ops;
+  double profiled_ms = 0;
+};
+
+TrainTiming TimeTrainStep(const model::ModelConfig& c, const train::TrainOptions& o, const train::TrainBatch& batch,
+                          int iters, int warmup, int profile, const std::string& export_path) {
+  ResetPeakRss();
+  torch::manual_seed(0);
+  model::DepthNet depth(c);
+  model::PoseNet pose(c);
+  depth->train();
+  pose->train();
+  if (!export_path.empty()) model::ExportForPython(export_path, depth, pose);
+  std::vector<torch::Tensor> params = depth->parameters();
+  for (const auto& p : pose->parameters()) params.push_back(p);
+  torch::optim::Adam adam(params, torch::optim::AdamOptions(o.lr).betas({o.beta1, o.beta2}).eps(o.adam_eps));
+  auto step = [&] {
+    adam.zero_grad();
+    const train::LossTerms terms = train::TrainingLoss(depth, pose, batch, o.loss, c.rotation);
+    terms.total.backward();
+    adam.step();
+    return terms;
+  };
+  TrainTiming r;
+  for (const auto& [k, v] : step().terms) r.first_terms[k] = v.item<double>();
+  for (int i = 1; i < warmup; ++i) step();
+  std::vector<double> ms;
+  for (int i = 0; i < iters; ++i) {
+    const auto t0 = Clock::now();
+    step();
+    ms.push_back(Seconds(t0) * 1e3);
+  }
+  std::sort(ms.begin(), ms.end());
+  r.step_ms = ms.front();
+  r.median_ms = ms[ms.size() / 2];
+  r.peak_rss_mb = PeakRssMb();
+  if (profile > 0) {
+    double wall = 0;
+    r.ops = ProfileOps([&] { step(); }, &wall);
+    r.profiled_ms = wall * 1e3;
+  }
+  return r;
+}
+
+}  // namespace
+
+int BenchTrain(int argc, char** argv) {
+  const int frames = FLAGS_frames == 0 ? 3 : FLAGS_frames;
+  if (frames < 2 || FLAGS_iters < 1 || FLAGS_warmup < 1) {
+    std::fprintf(stderr, "rdvo bench train: --frames must be >= 2, --iters >= 1, --warmup >= 1\n");
+    return 1;
+  }
+  std::vector<model::ModelConfig> configs;
+  train::TrainOptions o;
+  try {
+    configs = Configs("small,paper");
+    o = BenchTrainOptions();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rdvo bench train: %s\n", e.what());
+    return 1;
+  }
+  const int threads = ApplyThreads();
+  std::printf("rdvo bench train: threads %d, window T=%d, batch 1 (fw + bw = 2 sequences), loss preset %s (%s, "
+              "multi-view), Adam; iters %d (+%d warmup)\n",
+              threads, frames, FLAGS_train_preset.c_str(), train::ToString(o.mode).c_str(), FLAGS_iters,
+              FLAGS_warmup);
+  std::printf("step ms = fastest timed step (robust to other load), median = median step; ms/frame = step ms / T.\n"
+              "conv GF/s = convolution FLOPs (fwd + 2x for bwd) / step time.\n\n");
+  std::printf("%-7s %-8s | %9s %9s %8s %8s %7s", "config", "HxW", "step ms", "median", "ms/frame", "RSS MB",
+              "conv GF/s");
+  if (FLAGS_python)
+    std::printf(" | %9s %9s %8s %8s | %7s %9s", "py step", "py median", "py ms/fr", "py RSS", "ratio x", "max rel d");
+  if (FLAGS_python && FLAGS_python_tuned) std::printf(" | %9s %7s", "py malloc", "ratio x");
+  std::printf("\n");
+  int rc = 0;
+  for (const auto& c : configs) {
+    const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
+    const std::string weights = TempPath("weights.pt"), input = TempPath("input.pt");
+    const std::string cfg_json = TempPath("config.json"), loss_json = TempPath("loss.json");
+    TrainTiming t;
+    json py, py_tuned;
+    std::string py_profile;
+    try {
+      const train::TrainBatch batch = SceneBatch(c, frames, 7);
+      if (o.loss.supervised && !batch.depth.defined()) throw std::runtime_error("the scene has no depth");
+      t = TimeTrainStep(c, o, batch, FLAGS_iters, FLAGS_warmup, FLAGS_profile, FLAGS_python ? weights : "");
+      if (FLAGS_python) {
+        c10::Dict<std::string, torch::Tensor> in;
+        in.insert("images", batch.images.contiguous());
+        in.insert("K", batch.K.contiguous());
+        if (batch.depth.defined()) in.insert("depth", batch.depth.contiguous());
+        const auto bytes = torch::pickle_save(c10::IValue(in));
+        std::ofstream(input, std::ios::binary).write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+        std::ofstream(cfg_json) << c.ToJson().dump();
+        std::ofstream(loss_json) << LossJson(o).dump();
+        auto run = [&](const std::string& env, int profile, std::string* text) {
+          const std::string out = RunCapture(
+              env + FLAGS_python_bin + " " RDVO_SOURCE_DIR "/bench/train_ref.py --config-json " + cfg_json +
+              " --loss-json " + loss_json + " --weights " + weights + " --input " + input + " --threads " +
+              std::to_string(threads) + " --iters " + std::to_string(FLAGS_iters) + " --warmup " +
+              std::to_string(FLAGS_warmup) + " --profile " + std::to_string(profile));
+          const auto pos = out.rfind("\n{");
+          if (text != nullptr && pos != std::string::npos) *text = out.substr(0, pos);
+          return json::parse(pos == std::string::npos ? out : out.substr(pos + 1));
+        };
+        py = run("", FLAGS_profile, &py_profile);
+        // The same allocator settings as rdvo's (model/runtime.h), through glibc's tunables.
+        if (FLAGS_python_tuned)
+          py_tuned = run("GLIBC_TUNABLES=glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold=1073741824:"
+                         "glibc.malloc.top_pad=67108864 ",
+                         0, nullptr);
+      }
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "rdvo bench train: %s failed: %s\n", c.name.c_str(), e.what());
+      for (const auto& f : {weights, input, cfg_json, loss_json}) fs::remove(f);
+      return 1;
+    }
+    for (const auto& f : {weights, input, cfg_json, loss_json}) fs::remove(f);
+    const double conv_flops = 3.0 * 2.0 * ConvForwardMacs(c) * 2 * frames;  // fwd + bwd, 2 sequences
+    std::printf("%-7s %-8s | %9.1f %9.1f %8.1f %8.0f %7.1f", c.name.c_str(), size.c_str(), t.step_ms, t.median_ms,
+                t.step_ms / frames, t.peak_rss_mb, conv_flops / (t.step_ms * 1e6));
+    if (FLAGS_python) {
+      const double ps = py.at("step_ms");
+      double max_rel = 0;
+      for (const auto& [k, v] : t.first_terms) {
+        if (!py.at("terms").contains(k)) {
+          std::printf("\n  WARNING: Python has no loss term '%s'", k.c_str());
+          rc = 1;
+          continue;
+        }
+        const double pv = py.at("terms").at(k);
+        max_rel = std::max(max_rel, std::abs(pv - v) / std::max(1e-12, std::abs(v)));
+      }
+      std::printf(" | %9.1f %9.1f %8.1f %8.0f | %7.2f %9.1e", ps, py.at("median_step_ms").get<double>(), ps / frames,
+                  py.at("peak_rss_mb").get<double>(), ps / t.step_ms, max_rel);
+      if (FLAGS_python_tuned) {
+        const double pt = py_tuned.at("step_ms");
+        std::printf(" | %9.1f %7.2f", pt, pt / t.step_ms);
+      }
+      if (max_rel > 1e-3) {
+        std::printf("\n  WARNING: the first-step loss terms differ between rdvo and Python:");
+        for (const auto& [k, v] : t.first_terms)
+          std::printf(" %s %.6g/%.6g", k.c_str(), v, py.at("terms").value(k, std::nan("")));
+        rc = 1;
+      }
+    }
+    std::printf("\n");
+    if (FLAGS_profile > 0) {
+      std::printf("\n  rdvo, one profiled step (%.0f ms with the profiler on; conv fwd+bwd %.0f ms = %.1f GFLOP/s):\n",
+                  t.profiled_ms, ConvMs(t.ops), conv_flops / (ConvMs(t.ops) * 1e6));
+      PrintOps(t.ops, t.profiled_ms, FLAGS_profile);
+      if (FLAGS_python) std::printf("\n  Python, one profiled step:\n%s\n", py_profile.c_str());
+      std::printf("\n");
+    }
+    std::fflush(stdout);
+  }
+  if (FLAGS_python)
+    std::printf("\nratio x = Python step / rdvo step (> 1: rdvo is faster); max rel d = largest relative difference of "
+                "the first step's loss terms (same weights and input); py malloc = Python with rdvo's allocator "
+                "settings (GLIBC_TUNABLES, model/runtime.h)\n");
+  return rc;
+}
+
+// ------------------------------------------------------------------ inference
+int BenchInfer(int argc, char** argv) {
+  const int frames = FLAGS_frames == 0 ? 20 : FLAGS_frames;
+  if (frames < 1 || FLAGS_warmup < 0) {
+    std::fprintf(stderr, "rdvo bench infer: --frames must be >= 1, --warmup >= 0\n");
+    return 1;
+  }
+  std::vector<model::ModelConfig> configs;
+  try {
+    configs = Configs("small,paper", 128, 416);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rdvo bench infer: %s\n", e.what());
+    return 1;
+  }
+  const int threads = ApplyThreads();
+  std::printf("rdvo bench infer: streaming (SequenceRunner, state carried), eval mode, InferenceMode, batch 1, "
+              "threads %d, %d frames (+%d warmup)\n\n",
+              threads, frames, FLAGS_warmup);
+  std::printf("%-7s %-8s %8s %8s %10s %8s\n", "config", "HxW", "ms/frame", "frames/s", "median fps", "RSS MB");
+  for (const auto& c : configs) {
+    ResetPeakRss();
+    torch::manual_seed(0);
+    model::DepthNet depth(c);
+    model::PoseNet pose(c);
+    depth->eval();
+    pose->eval();
+    const torch::Tensor video = torch::rand({frames + FLAGS_warmup, 1, 3, c.height, c.width});
+    double ms = 0;
+    std::vector<double> per_frame;
+    {
+      c10::InferenceMode guard;
+      model::SequenceRunner runner(depth, pose);
+      for (int i = 0; i < FLAGS_warmup; ++i) runner.Step(video[i]);
+      const auto t_all = Clock::now();
+      for (int i = 0; i < frames; ++i) {
+        const auto t0 = Clock::now();
+        const auto out = runner.Step(video[FLAGS_warmup + i]);
+        (void)out.inv_depth.data_ptr<float>();
+        per_frame.push_back(Seconds(t0) * 1e3);
+      }
+      ms = Seconds(t_all) * 1e3 / frames;
+    }
+    std::sort(per_frame.begin(), per_frame.end());
+    const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
+    std::printf("%-7s %-8s %8.1f %8.1f %10.1f %8.0f\n", c.name.c_str(), size.c_str(), ms, 1e3 / ms,
+                1e3 / per_frame[per_frame.size() / 2], PeakRssMb());
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+// ------------------------------------------------------------------ GEMM peak vs convolution rate
+int BenchGemm(int argc, char** argv) {
+  const int threads = ApplyThreads();
+  const int64_t n = 2048;
+  const torch::Tensor a = torch::rand({n, n}), b = torch::rand({n, n});
+  for (int i = 0; i < 2; ++i) torch::mm(a, b);
+  const int iters = std::max(5, FLAGS_iters);
+  const auto t0 = Clock::now();
+  for (int i = 0; i < iters; ++i) torch::mm(a, b);
+  const double gemm = 2.0 * n * n * n * iters / Seconds(t0) / 1e9;
+  std::printf("rdvo bench gemm: torch::mm %lldx%lld float32, threads %d: %.1f GFLOP/s (the SGEMM peak below)\n",
+              static_cast<long long>(n), static_cast<long long>(n), threads, gemm);
+  if (FLAGS_python) {
+    const std::string out = RunCapture(
+        FLAGS_python_bin + " -c \"import time, torch; torch.set_num_threads(" + std::to_string(threads) +
+        "); a = torch.rand(2048, 2048); b = torch.rand(2048, 2048); [torch.mm(a, b) for _ in range(2)]; "
+        "t = time.perf_counter(); [torch.mm(a, b) for _ in range(" + std::to_string(iters) +
+        ")]; print(2 * 2048 ** 3 * " + std::to_string(iters) + " / (time.perf_counter() - t) / 1e9)\"");
+    std::printf("  Python torch.mm, same threads: %.1f GFLOP/s\n", std::atof(out.c_str()));
+  }
+  // Convolution rate of the training step (fwd + bwd) of each config.
+  std::vector<model::ModelConfig> configs;
+  train::TrainOptions o;
+  try {
+    configs = Configs("small,paper");
+    o = BenchTrainOptions();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rdvo bench gemm: %s\n", e.what());
+    return 1;
+  }
+  const int frames = FLAGS_frames == 0 ? 3 : FLAGS_frames;
+  std::printf("\n%-7s %-8s %10s %9s %10s %9s %8s %10s %8s\n", "config", "HxW", "conv GFLOP", "step ms", "GF/s step",
+              "% peak", "conv ms", "GF/s conv", "% peak");
+  for (const auto& c : configs) {
+    const train::TrainBatch batch = SceneBatch(c, frames, 7);
+    const TrainTiming t = TimeTrainStep(c, o, batch, std::max(1, FLAGS_iters), std::max(1, FLAGS_warmup), 1, "");
+    const double flops = 3.0 * 2.0 * ConvForwardMacs(c) * 2 * frames;
+    const double conv_ms = ConvMs(t.ops);
+    const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
+    std::printf("%-7s %-8s %10.1f %9.1f %10.1f %8.1f%% %8.1f %10.1f %7.1f%%\n", c.name.c_str(), size.c_str(),
+                flops / 1e9, t.step_ms, flops / (t.step_ms * 1e6), 100.0 * flops / (t.step_ms * 1e6) / gemm, conv_ms,
+                flops / (conv_ms * 1e6), 100.0 * flops / (conv_ms * 1e6) / gemm);
+    std::fflush(stdout);
+  }
+  std::printf("\nconv GFLOP = 2 x multiply-adds of every convolution, x3 for forward + backward (input and weight\n"
+              "gradients), over the fw and bw sequences. GF/s step = over the whole step; GF/s conv = over the time\n"
+              "the profiler attributes to aten::convolution + aten::convolution_backward (profiled step).\n");
+  return 0;
+}
+
+// ------------------------------------------------------------------ data-parallel scaling
+int BenchTrainRank(int argc, char** argv) {
+  train::MpiSession session(&argc, &argv);
+  train::Communicator comm;
+  try {
+    if (FLAGS_out.empty()) throw std::invalid_argument("--out is required");
+    const model::ModelConfig c = Configs("small").front();
+    const int threads = ApplyThreads();
+    (void)threads;
+    const int frames = FLAGS_frames == 0 ? 3 : FLAGS_frames;
+    train::TrainOptions o = BenchTrainOptions();
+    o.quiet = true;
+    o.epochs = 1000;
+    o.max_steps = FLAGS_warmup + FLAGS_iters;
+    train::testing::SceneOptions so;
+    so.height = c.height;
+    so.width = c.width;
+    so.frames = frames;
+    auto data = std::make_shared<train::VectorWindowSource>(train::testing::SceneWindows(so, 4, 1 + 100 * comm.rank()));
+    train::Trainer trainer(o, c, data, nullptr, comm, FLAGS_out);
+    trainer.Run();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rdvo bench train-rank (rank %d): %s\n", comm.rank(), e.what());
+    return 1;
+  }
+  return 0;
+}
+
+int BenchScaling(int argc, char** argv) {
+  const int frames = FLAGS_frames == 0 ? 3 : FLAGS_frames;
+  const int iters = FLAGS_iters, warmup = std::max(1, FLAGS_warmup);
+  std::vector<model::ModelConfig> configs;
+  try {
+    configs = Configs("small");
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rdvo bench scaling: %s\n", e.what());
+    return 1;
+  }
+  const std::string self = fs::read_symlink("/proc/self/exe").string();
+  std::printf("rdvo bench scaling: the Trainer (loss preset %s, multi-view, batch 1 window of T=%d per rank), "
+              "%d steps after %d warmup; step and allreduce times from rank 0's metrics.jsonl\n\n",
+              FLAGS_train_preset.c_str(), frames, iters, warmup);
+  std::printf("%-7s %-8s %-14s | %9s %10s %11s %12s\n", "config", "HxW", "ranks x thr", "step ms", "frames/s",
+              "allreduce", "vs 1x2");
+  for (const auto& c : configs) {
+    const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
+    double base_fps = 0;
+    for (const auto& [np, thr] : std::vector<std::pair<int, int>>{{1, 2}, {2, 1}, {1, 1}}) {
+      const std::string out = TempPath("scaling-" + std::to_string(np) + "x" + std::to_string(thr));
+      fs::remove_all(out);
+      fs::create_directories(out);
+      std::ostringstream cmd;
+      cmd << "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun -np " << np
+          << " --oversubscribe --bind-to none " << self << " bench train-rank --config " << c.name << " --height "
+          << c.height << " --width " << c.width << " --width_mult " << c.width_mult << " --frames " << frames
+          << " --threads " << thr << " --iters " << iters << " --warmup " << warmup << " --mode "
+          << (FLAGS_mode.empty() ? "unsupervised" : FLAGS_mode) << " --train_preset " << FLAGS_train_preset
+          << " --out " << out;
+      double step = 0, allreduce = 0;
+      int n = 0;
+      try {
+        RunCapture(cmd.str());
+        std::ifstream metrics(out + "/metrics.jsonl");
+        std::string line;
+        while (std::getline(metrics, line)) {
+          const json j = json::parse(line);
+          if (!j.contains("step_time") || j.at("step").get<int64_t>() <= warmup) continue;
+          step += j.at("step_time").get<double>();
+          allreduce += j.at("allreduce_time").get<double>();
+          ++n;
+        }
+        if (n == 0) throw std::runtime_error(out + "/metrics.jsonl has no step after the warmup");
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "rdvo bench scaling: %s\n", e.what());
+        fs::remove_all(out);
+        return 1;
+      }
+      fs::remove_all(out);
+      step /= n;
+      allreduce /= n;
+      const double fps = np * frames / step;
+      if (np == 1 && thr == 2) base_fps = fps;
+      const std::string rt = std::to_string(np) + " x " + std::to_string(thr);
+      std::printf("%-7s %-8s %-14s | %9.1f %10.2f %10.2f%% %11.1f%%\n", c.name.c_str(), size.c_str(), rt.c_str(),
+                  step * 1e3, fps, 100.0 * allreduce / step, 100.0 * fps / base_fps);
+      std::fflush(stdout);
+    }
+  }
+  std::printf("\nframes/s = ranks x T / step time (global window frames per second); vs 1x2 = throughput relative to "
+              "1 rank x 2 threads (the data-parallel efficiency of 2 ranks x 1 thread)\n");
+  return 0;
+}
+
+}  // namespace rdvo::cli::bench
