@@ -100,12 +100,13 @@ TEST_F(NetsTest, StateIsRealRecurrence) {
   auto [p1_state, ps1] = pose->forward(f1, xi1_state, ps0);
   auto [p1_fresh, ps1_fresh] = pose->forward(f1, xi1_state);
   EXPECT_GT((p1_state - p1_fresh).abs().max().item<double>(), 1e-9);
-  // An explicit zero state is the same as no state, bit for bit.
+  // An explicit zero state is the same as no state, up to float rounding: without a state the ConvLSTMs
+  // skip the h half of their gate convolution (conv_lstm.cc), which only multiplies zeros.
   RecurrentState zeros_d, zeros_p;
   for (const auto& s : ds0.levels) zeros_d.levels.push_back({torch::zeros_like(s.h), torch::zeros_like(s.c)});
   for (const auto& s : ps0.levels) zeros_p.levels.push_back({torch::zeros_like(s.h), torch::zeros_like(s.c)});
-  EXPECT_TRUE(torch::equal(depth->forward(f1, zeros_d).first, xi1_fresh));
-  EXPECT_TRUE(torch::equal(pose->forward(f1, xi1_state, zeros_p).first, p1_fresh));
+  EXPECT_LT((depth->forward(f1, zeros_d).first - xi1_fresh).abs().max().item<double>(), 1e-5);
+  EXPECT_LT((pose->forward(f1, xi1_state, zeros_p).first - p1_fresh).abs().max().item<double>(), 1e-8);
   // Wrong state shapes are rejected.
   EXPECT_THROW(depth->forward(torch::rand({2, 3, c.height, c.width}), ds0), c10::Error);
 }
