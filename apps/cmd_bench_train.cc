@@ -44,6 +44,7 @@
 #include "train/comm.h"
 #include "train/test_scene.h"
 #include "train/trainer.h"
+#include "rdvo_source_dir.h"  // RDVO_SOURCE_DIR (generated)
 
 DECLARE_string(config);
 DECLARE_string(mode);
