@@ -12,6 +12,7 @@ endif()
 option(RDVO_USE_CCACHE "Compile through ccache when available" ON)
 option(RDVO_USE_PCH "Precompile the LibTorch header" ON)
 option(RDVO_SANITIZE "Build with ASan+UBSan" OFF)
+option(RDVO_FUZZ "Build only the libFuzzer targets of fuzz/ (clang; no LibTorch)" OFF)
 
 if(RDVO_USE_CCACHE)
   find_program(CCACHE_PROGRAM ccache)
@@ -26,6 +27,12 @@ if(RDVO_USE_CCACHE)
         "CCACHE_BASEDIR=${CMAKE_SOURCE_DIR}"
         ${CCACHE_PROGRAM})
   endif()
+endif()
+
+# Fuzz build: the parsers need no LibTorch, so this tree configures fuzz/ alone (scripts/fuzz.sh).
+if(RDVO_FUZZ)
+  add_subdirectory(fuzz)
+  return()
 endif()
 
 if(RDVO_SANITIZE)
