@@ -168,9 +168,11 @@ PoseFile ReadPoseFile(const std::string& path, PoseFormat format) {
     } else {
       const double* m = v.data();
       if (out.format == PoseFormat::kKittiIndexed) {
-        if (v[0] < 0 || v[0] != std::floor(v[0]))
+        // Bounded before the cast (a huge value does not fit int64_t: undefined behaviour, found by
+        // fuzz/pose_fuzz). 2^53: every integer below is exact in a double.
+        if (v[0] < 0 || v[0] != std::floor(v[0]) || v[0] > 9007199254740992.0)
           throw std::runtime_error(Where(path, line) + "frame index " + std::to_string(v[0]) +
-                                   " is not a non-negative integer");
+                                   " is not an integer in [0, 2^53]");
         const int64_t index = static_cast<int64_t>(v[0]);
         if (!out.frame_index.empty() && index <= out.frame_index.back())
           throw std::runtime_error(Where(path, line) + "frame index " + std::to_string(index) +

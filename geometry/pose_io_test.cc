@@ -121,6 +121,13 @@ TEST(PoseIo, ErrorsNameFileAndLine) {
   ExpectError([&] { ReadPoseFile((tmp / "dec.txt").string()); }, "dec.txt:2: frame index 3 does not increase");
   WriteText(tmp / "q.txt", "0 1 2 3 0 0 0 0.9\n");
   ExpectError([&] { ReadPoseFile((tmp / "q.txt").string()); }, "q.txt:1: quaternion norm");
+  // Frame index too large for int64_t (fuzz/pose_fuzz finding: was undefined behaviour in the cast).
+  WriteText(tmp / "huge.txt", "1e+80 " + id);
+  ExpectError([&] { ReadPoseFile((tmp / "huge.txt").string()); }, "huge.txt:1: frame index");
+  WriteText(tmp / "frac.txt", "2.5 " + id);
+  ExpectError([&] { ReadPoseFile((tmp / "frac.txt").string()); }, "is not an integer in [0, 2^53]");
+  WriteText(tmp / "max.txt", "9007199254740992 " + id);
+  EXPECT_EQ(ReadPoseFile((tmp / "max.txt").string()).frame_index.at(0), int64_t{1} << 53);
   // Explicit format disagreeing with the content.
   ExpectError([&] { ReadPoseFile((tmp / "11.txt").string(), PoseFormat::kTum); }, "11.txt:1: got 12 numbers; expected 8");
 }

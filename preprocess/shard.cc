@@ -239,6 +239,11 @@ std::vector<T> ReadWhole(hid_t group, const std::string& name, const std::vector
     if (expect_dims[i] >= 0 && static_cast<int64_t>(dims[i]) != expect_dims[i])
       throw std::runtime_error(file + ": dataset " + what + " has dim " + std::to_string(i) + " = " +
                                std::to_string(dims[i]) + ", expected " + std::to_string(expect_dims[i]));
+    // Metadata datasets are small (frames/depth are read row by row elsewhere): over 1 GiB means
+    // corruption; checked before multiplying so that n * sizeof(T) cannot overflow.
+    constexpr size_t kMaxElements = (size_t{1} << 30) / sizeof(T);
+    if (dims[i] != 0 && n > kMaxElements / dims[i])
+      throw std::runtime_error(file + ": dataset " + what + " claims more than 1 GiB (corrupt shard)");
     n *= dims[i];
   }
   std::vector<T> data(n);
@@ -477,6 +482,11 @@ void ShardWriter::AddDrive(const DriveMeta& meta, const std::vector<cv::Mat>& im
   impl_->summary.windows += static_cast<int64_t>(Wn);
 }
 
+void ShardWriter::AddSkippedDrive(const std::string& name) {
+  if (impl_->finished) throw std::logic_error("ShardWriter::AddSkippedDrive after Finish");
+  impl_->summary.skipped_drives.push_back(name);
+}
+
 ShardSummary ShardWriter::Finish() {
   if (impl_->finished) throw std::logic_error("ShardWriter::Finish called twice");
   {
@@ -484,6 +494,9 @@ ShardSummary ShardWriter::Finish() {
     const std::string& file = impl_->path;
     hid_t root = impl_->file.get();
     WriteScalarAttr<int32_t>(root, "format_version", kShardFormatVersion, file);
+    // Optional (absent when nothing was skipped, so such shards are unchanged byte for byte).
+    if (!impl_->summary.skipped_drives.empty())
+      WriteStringAttr(root, "skipped_drives", nlohmann::json(impl_->summary.skipped_drives).dump(), file);
     WriteStringAttr(root, "rdvo_version", RDVO_VERSION, file);
     WriteStringAttr(root, "config", impl_->options.config.dump(), file);
     WriteScalarAttr<int32_t>(root, "num_drives", static_cast<int32_t>(impl_->summary.drives.size()), file);
@@ -513,6 +526,7 @@ struct ShardReader::Impl {
   std::vector<std::vector<uint32_t>> frame_crc, depth_crc;
   nlohmann::json config;
   std::string version;
+  std::vector<std::string> skipped_drives;
   int format_version = 0;
   int compression_level = 0;
   uint32_t content_crc = 0;
@@ -524,8 +538,11 @@ ShardReader::ShardReader(const std::string& path, bool verify_checksums) : impl_
   impl_->verify = verify_checksums;
   if (!fs::is_regular_file(path)) throw std::runtime_error(path + ": shard file does not exist");
   std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  if (H5Fis_hdf5(path.c_str()) <= 0) throw std::runtime_error(path + ": not an HDF5 file");
-  impl_->file = Check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path, "cannot open file");
+  if (H5Fis_hdf5(path.c_str()) <= 0)
+    throw std::runtime_error(path + ": not an HDF5 file (no HDF5 signature: truncated, or not a shard)");
+  // HDF5 refuses a file shorter than its stored end-of-file address, so a truncated shard stops here.
+  impl_->file = Check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path,
+                      "cannot open file (truncated or corrupt shard; re-run rdvo preprocess)");
   hid_t root = impl_->file.get();
   impl_->format_version = ReadScalarAttr<int32_t>(root, "format_version", path, "/");
   if (impl_->format_version != kShardFormatVersion)
@@ -538,6 +555,14 @@ ShardReader::ShardReader(const std::string& path, bool verify_checksums) : impl_
     impl_->config = nlohmann::json::parse(config);
   } catch (const std::exception& e) {
     throw std::runtime_error(path + ": attribute /config is not valid JSON: " + e.what());
+  }
+  if (H5Aexists(root, "skipped_drives") > 0) {
+    const std::string skipped = ReadStringAttr(root, "skipped_drives", path, "/");
+    try {
+      impl_->skipped_drives = nlohmann::json::parse(skipped).get<std::vector<std::string>>();
+    } catch (const std::exception& e) {
+      throw std::runtime_error(path + ": attribute /skipped_drives is not a JSON list of names: " + e.what());
+    }
   }
   impl_->content_crc = ReadScalarAttr<uint32_t>(root, "content_crc32", path, "/");
   const int num_drives = ReadScalarAttr<int32_t>(root, "num_drives", path, "/");
@@ -556,6 +581,16 @@ ShardReader::ShardReader(const std::string& path, bool verify_checksums) : impl_
     m.seq_len = ReadScalarAttr<int32_t>(g, "seq_len", path, where);
     m.has_depth = ReadScalarAttr<int32_t>(g, "has_depth", path, where) != 0;
     m.has_poses = ReadScalarAttr<int32_t>(g, "has_poses", path, where) != 0;
+    // Sizes are used for allocations and index arithmetic below: refuse nonsense before using them.
+    auto in_range = [&](const char* attr, int v, int lo, int hi) {
+      if (v < lo || v > hi)
+        throw std::runtime_error(path + ": attribute " + where + "/" + attr + " = " + std::to_string(v) +
+                                 " is out of range [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                                 "] (corrupt shard)");
+    };
+    in_range("height", m.height, 1, kMaxShardImageSide);
+    in_range("width", m.width, 1, kMaxShardImageSide);
+    in_range("seq_len", m.seq_len, 1, kMaxShardSeqLen);
     std::vector<uint32_t> crcs;
     uint32_t crc = 0;
     {
@@ -571,6 +606,9 @@ ShardReader::ShardReader(const std::string& path, bool verify_checksums) : impl_
       Hid ds = OpenDataset(g, "frames", path, where);
       return static_cast<int64_t>(DatasetDims(ds.get(), path, where + "/frames")[0]);
     }();
+    if (F > kMaxShardDriveFrames)
+      throw std::runtime_error(path + ": dataset " + where + "/frames claims " + std::to_string(F) +
+                               " frames, more than " + std::to_string(kMaxShardDriveFrames) + " (corrupt shard)");
     auto frame_crc = ReadWhole<uint32_t>(g, "frames_crc32", {F}, verify_checksums, path, where, &crc);
     crcs.push_back(crc);
     std::vector<uint32_t> depth_crc;
@@ -607,8 +645,16 @@ ShardReader::ShardReader(const std::string& path, bool verify_checksums) : impl_
       Hid ds = OpenDataset(g, "source_files", path, where);
       Hid type = Check(H5Dget_type(ds.get()), path, "type of " + what);
       const size_t len = H5Tget_size(type.get());
-      if (H5Tget_class(type.get()) != H5T_STRING || len == 0)
-        throw std::runtime_error(path + ": dataset " + what + " is not a fixed-length string array");
+      if (H5Tget_class(type.get()) != H5T_STRING || H5Tis_variable_str(type.get()) > 0 || len == 0 ||
+          len > kMaxShardPathLength)
+        throw std::runtime_error(path + ": dataset " + what + " is not a fixed-length string array (of at most " +
+                                 std::to_string(kMaxShardPathLength) + " bytes)");
+      // H5S_ALL reads the whole dataset into `names`: it must hold exactly F strings (a longer one
+      // overflowed the buffer: found by fuzz/shard_fuzz).
+      const auto dims = DatasetDims(ds.get(), path, what);
+      if (dims.size() != 1 || static_cast<int64_t>(dims[0]) != F)
+        throw std::runtime_error(path + ": dataset " + what + " does not hold one name per frame (" +
+                                 std::to_string(F) + ")");
       std::vector<char> names(static_cast<size_t>(F) * len);
       if (F > 0 && H5Dread(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, names.data()) < 0)
         throw std::runtime_error(path + ": cannot read dataset " + what + " (Fletcher32 checksum mismatch or I/O error)");
@@ -649,6 +695,7 @@ const std::string& ShardReader::path() const { return impl_->path; }
 const std::vector<DriveMeta>& ShardReader::drives() const { return impl_->drives; }
 const nlohmann::json& ShardReader::config() const { return impl_->config; }
 const std::string& ShardReader::rdvo_version() const { return impl_->version; }
+const std::vector<std::string>& ShardReader::skipped_drives() const { return impl_->skipped_drives; }
 int ShardReader::format_version() const { return impl_->format_version; }
 int ShardReader::compression_level() const { return impl_->compression_level; }
 

@@ -21,6 +21,13 @@ constexpr int kShardFormatVersion = 1;
 // Depth is stored as uint16 metres * kDepthScale (0 = no value), as rdvo's depth PNGs.
 constexpr double kDepthScale = 256.0;
 
+// Limits the reader enforces on a shard's metadata before allocating anything (far above real data:
+// KITTI images are 1242x375, its longest drive ~5k frames); a shard beyond them is refused as corrupt.
+constexpr int kMaxShardImageSide = 1 << 15;
+constexpr int kMaxShardSeqLen = 1 << 12;
+constexpr int64_t kMaxShardDriveFrames = int64_t{1} << 20;
+constexpr size_t kMaxShardPathLength = 4096;
+
 // The one mutex every HDF5 call in rdvo goes through.
 std::mutex& Hdf5Mutex();
 
@@ -53,6 +60,7 @@ struct ShardSummary {
   std::string path;
   std::vector<std::string> drives;
   std::vector<int64_t> drive_frames, drive_windows;
+  std::vector<std::string> skipped_drives;
   int64_t frames = 0, windows = 0;
   std::string checksum;  // "crc32:xxxxxxxx" over the per-dataset checksums, in order
   int64_t bytes = 0;
@@ -70,6 +78,9 @@ class ShardWriter {
   // images: CV_8UC3 RGB, meta.height x meta.width; depths: CV_32F metres (empty unless has_depth).
   void AddDrive(const DriveMeta& meta, const std::vector<cv::Mat>& images,
                 const std::vector<cv::Mat>& depths);
+  // Records a planned drive that was left out (fewer keyframes than seq_len): stored in the optional
+  // root attribute "skipped_drives" so that a rerun recognises the shard as complete.
+  void AddSkippedDrive(const std::string& name);
   ShardSummary Finish();
 
  private:
@@ -90,6 +101,7 @@ class ShardReader {
   const std::vector<DriveMeta>& drives() const;
   const nlohmann::json& config() const;        // preprocessing config attribute
   const std::string& rdvo_version() const;
+  const std::vector<std::string>& skipped_drives() const;  // see ShardWriter::AddSkippedDrive
   int format_version() const;
   int compression_level() const;                // of the frames dataset (0 = none)
 

@@ -2,8 +2,10 @@
 #include "preprocess/shard.h"
 
 #include <gtest/gtest.h>
+#include <hdf5.h>
 
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <random>
 
@@ -135,6 +137,137 @@ TEST(Shard, ChecksumCatchesABitFlipAndNamesFileAndDataset) {
     EXPECT_NE(msg.find("/drive_0000/frames"), std::string::npos) << msg;
   }
   EXPECT_THROW(r.VerifyAll(), std::runtime_error);
+}
+
+std::string ReadBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), {});
+}
+void WriteBytes(const std::string& path, const std::string& bytes) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+}
+
+// A shard cut short (a copy interrupted, a full disk) is refused on open, naming the file.
+TEST(Shard, TruncatedShardIsRefusedNamingTheFile) {
+  testing::TempDir tmp("shard");
+  const std::string path = (tmp / "cut.h5").string();
+  Drive a = MakeDrive("drive_a", 4, 16, 24, 2, 5, true);
+  {
+    ShardWriter w(path, ShardWriterOptions{});
+    w.AddDrive(a.meta, a.images, a.depths);
+    w.Finish();
+  }
+  const std::string bytes = ReadBytes(path);
+  for (const size_t keep : {bytes.size() - 1, bytes.size() * 9 / 10, bytes.size() / 2, size_t{100}, size_t{4}}) {
+    WriteBytes(path, bytes.substr(0, keep));
+    try {
+      ShardReader r(path);
+      r.VerifyAll();
+      FAIL() << "a shard truncated to " << keep << " of " << bytes.size() << " bytes was accepted";
+    } catch (const std::runtime_error& e) {
+      const std::string msg = e.what();
+      EXPECT_EQ(msg.rfind(path + ": ", 0), 0u) << msg;
+      EXPECT_NE(msg.find("truncated"), std::string::npos) << msg;
+    }
+  }
+  WriteBytes(path, bytes);
+  EXPECT_NO_THROW(ShardReader(path).VerifyAll());
+}
+
+// A bit flip in a small dataset (here a pose) is caught when the shard is opened, naming the dataset.
+TEST(Shard, BitFlipInPosesIsCaughtOnOpenNamingTheDataset) {
+  testing::TempDir tmp("shard");
+  const std::string path = (tmp / "flip.h5").string();
+  Drive a = MakeDrive("drive_a", 3, 16, 24, 2, 7, false);
+  a.meta.T_world_cam[1](0, 3) = 1234.5678;  // a value easy to find in the file
+  {
+    ShardWriter w(path, ShardWriterOptions{});
+    w.AddDrive(a.meta, a.images, a.depths);
+    w.Finish();
+  }
+  std::string bytes = ReadBytes(path);
+  const double v = 1234.5678;
+  const size_t at = bytes.find(std::string(reinterpret_cast<const char*>(&v), sizeof(v)));
+  ASSERT_NE(at, std::string::npos);
+  bytes[at + 2] ^= 0x10;
+  WriteBytes(path, bytes);
+  for (const bool verify : {true, false}) {
+    // With verification off, HDF5's own Fletcher32 filter still refuses the chunk.
+    try {
+      ShardReader r(path, verify);
+      FAIL() << "bit flip in T_world_cam not detected (verify=" << verify << ")";
+    } catch (const std::runtime_error& e) {
+      const std::string msg = e.what();
+      EXPECT_NE(msg.find(path), std::string::npos) << msg;
+      EXPECT_NE(msg.find("/drive_0000/T_world_cam"), std::string::npos) << msg;
+    }
+  }
+}
+
+// Corrupt metadata that the checksums do not cover (attributes, dataset shapes), reduced from
+// fuzz/shard_fuzz findings and rebuilt here with the HDF5 API: refused with a message, never used
+// for allocations or index arithmetic.
+TEST(Shard, CorruptAttributesAndShapesAreRefused) {
+  testing::TempDir tmp("shard");
+  const std::string good = (tmp / "good.h5").string();
+  Drive a = MakeDrive("drive_a", 3, 8, 12, 2, 3, false);
+  {
+    ShardWriter w(good, ShardWriterOptions{});
+    w.AddDrive(a.meta, a.images, a.depths);
+    w.Finish();
+  }
+  auto corrupt = [&](const std::string& name, const std::function<void(hid_t group)>& edit) {
+    const std::string path = (tmp / name).string();
+    fs::copy_file(good, path, fs::copy_options::overwrite_existing);
+    const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    EXPECT_GE(file, 0);
+    const hid_t group = H5Gopen2(file, "drive_0000", H5P_DEFAULT);
+    edit(group);
+    H5Gclose(group);
+    H5Fclose(file);
+    return path;
+  };
+  auto set_int_attr = [](hid_t obj, const char* attr, int32_t v) {
+    const hid_t a = H5Aopen(obj, attr, H5P_DEFAULT);
+    EXPECT_GE(H5Awrite(a, H5T_NATIVE_INT32, &v), 0);
+    H5Aclose(a);
+  };
+  // seq_len < 0 made the windows loop index past the data.
+  for (const int32_t bad : {-1, 0, 1 << 20}) {
+    const std::string path = corrupt("seq_len.h5", [&](hid_t g) { set_int_attr(g, "seq_len", bad); });
+    testing::ExpectError([&] { ShardReader r(path, /*verify_checksums=*/false); },
+                         path + ": attribute /drive_0000/seq_len = " + std::to_string(bad) + " is out of range");
+  }
+  {
+    const std::string path = corrupt("width.h5", [&](hid_t g) { set_int_attr(g, "width", -12); });
+    testing::ExpectError([&] { ShardReader r(path, false); }, "attribute /drive_0000/width = -12 is out of range");
+  }
+  // source_files with more names than frames: H5S_ALL would have written past the name buffer.
+  {
+    const std::string path = corrupt("names.h5", [&](hid_t g) {
+      EXPECT_GE(H5Ldelete(g, "source_files", H5P_DEFAULT), 0);
+      const hid_t type = H5Tcopy(H5T_C_S1);
+      H5Tset_size(type, 64);
+      const hsize_t dims[1] = {1000};
+      const hid_t space = H5Screate_simple(1, dims, nullptr);
+      const hid_t ds = H5Dcreate2(g, "source_files", type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+      std::vector<char> names(64 * 1000, 'x');
+      EXPECT_GE(H5Dwrite(ds, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, names.data()), 0);
+      const hid_t aspace = H5Screate(H5S_SCALAR);
+      const hid_t attr = H5Acreate2(ds, "crc32", H5T_STD_U32LE, aspace, H5P_DEFAULT, H5P_DEFAULT);
+      const uint32_t crc = 0;
+      H5Awrite(attr, H5T_NATIVE_UINT32, &crc);
+      H5Aclose(attr);
+      H5Sclose(aspace);
+      H5Dclose(ds);
+      H5Sclose(space);
+      H5Tclose(type);
+    });
+    testing::ExpectError([&] { ShardReader r(path, false); },
+                         "dataset /drive_0000/source_files does not hold one name per frame (3)");
+  }
+  EXPECT_NO_THROW(ShardReader(good).VerifyAll());
 }
 
 TEST(Shard, ManifestUsesRelativePathsAndRefusesEscapes) {
