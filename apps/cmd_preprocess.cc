@@ -116,6 +116,8 @@ int Run(int argc, char** argv) {
                 r.shards_written, r.shards_skipped, static_cast<long long>(r.source_frames),
                 static_cast<long long>(r.kept_frames), static_cast<long long>(r.manifest.total_windows()), r.seconds,
                 r.manifest_path.c_str());
+    if (r.drives_skipped > 0)
+      std::printf("%d drive(s) skipped (fewer keyframes than --seq-len %d)\n", r.drives_skipped, o.seq_len);
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "rdvo preprocess: error: %s\n", e.what());

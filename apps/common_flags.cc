@@ -5,6 +5,8 @@
 #include <torch/torch.h>
 
 #include <cstdlib>
+#include <stdexcept>
+#include <string>
 #include <thread>
 
 #include "apps/command.h"
@@ -15,7 +17,8 @@ DEFINE_int32(threads, 0,
 namespace rdvo::cli {
 
 int RequestedThreads() {
-  if (FLAGS_threads < 0) LOG(FATAL) << "--threads must be >= 0 (got " << FLAGS_threads << ")";
+  if (FLAGS_threads < 0)
+    throw std::invalid_argument("--threads must be >= 0 (0 = automatic; got " + std::to_string(FLAGS_threads) + ")");
   if (FLAGS_threads > 0) return FLAGS_threads;
   int ranks_here = 1;
   for (const char* var : {"OMPI_COMM_WORLD_LOCAL_SIZE", "SLURM_NTASKS_PER_NODE", "MPI_LOCALNRANKS"}) {

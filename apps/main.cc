@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
+#include <exception>
 #include <iostream>
 #include <map>
 #include <string>
@@ -139,7 +140,15 @@ int main(int argc, char** argv) {
   gflags::ParseCommandLineFlags(&sub_argc, &sub_argv, /*remove_flags=*/true);
   google::InitGoogleLogging(program.c_str());
   google::InstallFailureSignalHandler();
-  const int rc = command->run(sub_argc, sub_argv);
+  // Commands report their own errors; this is the backstop for one that escapes (e.g. a bad --threads
+  // checked before a command's try block): still one line and exit 1, never an abort.
+  int rc = 1;
+  try {
+    rc = command->run(sub_argc, sub_argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s: error: %s\n", program.c_str(), e.what());
+    rc = 1;
+  }
   gflags::ShutDownCommandLineFlags();
   return rc;
 }

@@ -47,13 +47,16 @@ void PreprocessOptions::Check() const {
     throw std::invalid_argument("give exactly one source: --kitti-raw ROOT, --kitti-odom ROOT or --images DIR --calib FILE");
   if (!folder.images.empty() && folder.calib.empty()) throw std::invalid_argument("--images needs --calib FILE");
   if (out_dir.empty()) throw std::invalid_argument("--out DIR is required");
-  if (!(min_baseline >= 0)) throw std::invalid_argument("--min-baseline must be >= 0");
-  if (seq_len < 1) throw std::invalid_argument("--seq-len must be >= 1");
+  if (!(min_baseline >= 0) || !std::isfinite(min_baseline))
+    throw std::invalid_argument("--min-baseline must be a finite number >= 0 (got " + std::to_string(min_baseline) +
+                                " m)");
+  // A window needs a target and at least one source frame (the losses warp between frames).
+  if (seq_len < 2) throw std::invalid_argument("--seq-len must be >= 2 (got " + std::to_string(seq_len) + ")");
   if (stride < 1) throw std::invalid_argument("--stride must be >= 1");
   if (height < 1 || width < 1) throw std::invalid_argument("--height and --width must be >= 1");
   if (compression_level < 0 || compression_level > 9) throw std::invalid_argument("--compression must be in 0..9");
   if (!(shard_size_mb > 0)) throw std::invalid_argument("--shard-size-mb must be > 0");
-  if (jobs < 1) throw std::invalid_argument("--jobs must be >= 1");
+  if (jobs < 1) throw std::invalid_argument("--jobs must be >= 1 (got " + std::to_string(jobs) + ")");
   if (task_count < 1 || task_index < 0 || task_index >= task_count)
     throw std::invalid_argument("need 0 <= --task-index < --task-count (got " + std::to_string(task_index) + " of " +
                                 std::to_string(task_count) + ")");
@@ -208,6 +211,9 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
   options.Check();
   const auto t0 = Clock::now();
   const std::vector<DriveSource> drives = ListSources(options);
+  if (drives.empty())
+    throw std::runtime_error((!options.kitti_odom.empty() ? options.kitti_odom + "/sequences" : options.kitti_raw) +
+                             ": no input drives found (empty input folder)");
   {
     std::set<std::string> names;
     for (const auto& d : drives)
@@ -264,7 +270,18 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
           ms.frames += d.num_frames();
           ms.windows += static_cast<int64_t>(d.windows.size());
         }
-        if (names == planned_names && existing.config() == config) {
+        // Drives skipped when the shard was written (too few keyframes) count as present.
+        const std::set<std::string> skipped(existing.skipped_drives().begin(), existing.skipped_drives().end());
+        std::vector<std::string> expected;
+        for (const auto& n : planned_names)
+          if (!skipped.count(n)) expected.push_back(n);
+        const bool skipped_planned = std::all_of(skipped.begin(), skipped.end(), [&](const std::string& n) {
+          return std::find(planned_names.begin(), planned_names.end(), n) != planned_names.end();
+        });
+        if (names == expected && skipped_planned && existing.config() == config) {
+          result.drives_skipped += static_cast<int>(skipped.size());
+          result.skipped_drives.insert(result.skipped_drives.end(), existing.skipped_drives().begin(),
+                                       existing.skipped_drives().end());
           ms.path = shard_path.string();
           ms.checksum = existing.ContentChecksum();
           ms.bytes = static_cast<int64_t>(fs::file_size(shard_path));
@@ -301,9 +318,21 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
       ProcessedDrive pd = inflight.front().get();
       inflight.pop_front();
       if (next < plan->drive_indices.size()) launch();
-      writer.AddDrive(pd.meta, pd.images, pd.depths);
+      if (pd.meta.windows.empty()) {
+        // Fewer keyframes than --seq-len: no window can be formed. Skip the drive (and say so) rather
+        // than fail the whole job; the shard records it so that a rerun still reuses the shard.
+        std::fprintf(stderr, "%srdvo preprocess: warning: drive %s has %lld keyframes (of %lld frames), fewer than "
+                     "--seq-len %d: skipped\n", options.progress ? "\n" : "", pd.meta.name.c_str(),
+                     static_cast<long long>(pd.meta.num_frames()), static_cast<long long>(pd.source_frames),
+                     options.seq_len);
+        writer.AddSkippedDrive(pd.meta.name);
+        ++result.drives_skipped;
+        result.skipped_drives.push_back(pd.meta.name);
+      } else {
+        writer.AddDrive(pd.meta, pd.images, pd.depths);
+        result.kept_frames += pd.meta.num_frames();
+      }
       done_frames += pd.source_frames;
-      result.kept_frames += pd.meta.num_frames();
       ++done_drives;
       progress();
     }

@@ -70,6 +70,9 @@ struct PreprocessResult {
   Manifest manifest;
   std::string manifest_path;
   int shards_written = 0, shards_skipped = 0;
+  // Drives left out because fewer than seq_len keyframes remained after selection (warned on stderr).
+  int drives_skipped = 0;
+  std::vector<std::string> skipped_drives;
   int64_t source_frames = 0, kept_frames = 0;
   double seconds = 0;
 };

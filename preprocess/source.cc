@@ -282,6 +282,14 @@ DriveSource ReadFolder(const FolderReaderOptions& options) {
     if (poses.size() != images.size())
       throw std::runtime_error(options.poses + ": " + std::to_string(poses.size()) + " poses but " +
                                image_dir.string() + " has " + std::to_string(images.size()) + " images");
+    // KITTI-13 lines carry the frame number: it must be the image's (poses pair with images by it).
+    if (poses.format == geometry::PoseFormat::kKittiIndexed)
+      for (size_t i = 0; i < images.size(); ++i)
+        if (poses.frame_index[i] != images[i].first)
+          throw std::runtime_error(options.poses + ": pose " + std::to_string(i) + " is for frame " +
+                                   std::to_string(poses.frame_index[i]) + " but image " + std::to_string(i) +
+                                   " of " + image_dir.string() + " is frame " + std::to_string(images[i].first) +
+                                   " (" + images[i].second + ")");
   }
   std::vector<std::pair<int64_t, std::string>> depth_files;
   if (!options.depth.empty()) {
