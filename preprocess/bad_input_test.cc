@@ -81,11 +81,15 @@ std::string FolderCommand(const Folder& f, const fs::path& out, const std::strin
          out.string() + " " + extra;
 }
 
-// The contract of every case: exit != 0, exactly one line, which names `file` and contains `cause`,
-// and no file at all under `out`.
+// The contract of every case: exit != 0, exactly one line from rdvo, which names `file` and contains
+// `cause`, and no file at all under `out`. libpng itself prints "libpng error: ..." on stderr before
+// OpenCV returns an empty image for a broken PNG (not suppressible through OpenCV); that line is
+// libpng's, not a second rdvo message, and is the only other line tolerated.
 void ExpectRefused(const CommandResult& r, const std::string& file, const std::string& cause, const fs::path& out) {
   EXPECT_NE(r.exit_code, 0) << r.output;
-  const auto lines = Lines(r.output);
+  std::vector<std::string> lines;
+  for (const auto& line : Lines(r.output))
+    if (line.rfind("libpng error: ", 0) != 0) lines.push_back(line);
   EXPECT_EQ(lines.size(), 1u) << r.output;
   EXPECT_NE(r.output.find(file), std::string::npos) << "message does not name " << file << ":\n" << r.output;
   EXPECT_NE(r.output.find(cause), std::string::npos) << "message lacks '" << cause << "':\n" << r.output;

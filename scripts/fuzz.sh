@@ -64,6 +64,7 @@ for t in "${TARGETS[@]}"; do
   corpus=$BUILD/corpus/$t artifacts=$BUILD/artifacts/$t
   mkdir -p "$corpus" "$artifacts"
   log=$BUILD/fuzz-$t.log
+  before=$(ls "$artifacts")
   # detect_leaks=0: libFuzzer's leak check would flag HDF5/OpenCV's process-lifetime caches.
   set +e
   ASAN_OPTIONS=detect_leaks=0:${ASAN_OPTIONS:-} UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
@@ -74,7 +75,8 @@ for t in "${TARGETS[@]}"; do
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
   speed=$(sed -n 's/^stat::average_exec_per_sec: *//p' "$log" | tail -1)
   size=$(ls "$corpus" | wc -l)
-  if [ $rc -eq 0 ]; then result=ok; else result="CRASH (exit $rc, see $log; inputs: $(ls "$artifacts" | tr '\n' ' '))"; status=1; fi
+  new_inputs=$(comm -13 <(echo "$before") <(ls "$artifacts") | tr '\n' ' ')
+  if [ $rc -eq 0 ]; then result=ok; else result="CRASH (exit $rc, see $log; new inputs in $artifacts: $new_inputs)"; status=1; fi
   printf '%-10s %12s %10s %8s %s\n' "$t" "${execs:-?}" "${speed:-?}" "$size" "$result"
 done
 exit $status
