@@ -45,6 +45,9 @@ DEFINE_double(w_mask, -1, "train: mask regularisation weight (-1 = preset: 0.05)
 DEFINE_double(w_fb, -1, "train: forward-backward flow consistency weight (-1 = preset: 0.05)");
 DEFINE_double(w_smooth, -1, "train: edge-aware smoothness weight, unsupervised (-1 = preset: 1)");
 DEFINE_double(w_depth, -1, "train: supervised inverse-depth L1 weight (-1 = preset: paper 1, official 10)");
+DEFINE_double(collective_timeout, 1800,
+              "train: end the job when one MPI collective blocks longer than this many seconds (a hung peer "
+              "rank; a dead one is noticed by mpirun at once); 0 = wait forever");
 DEFINE_double(w_grad_sim, -1, "train: supervised gradient-similarity weight (-1 = preset: paper 1, official 20)");
 
 namespace {
@@ -56,6 +59,9 @@ int Run(int argc, char** argv) {
     if (argc > 1) throw std::invalid_argument(std::string("unexpected argument '") + argv[1] + "'");
     if (FLAGS_data.empty()) throw std::invalid_argument("--data DIR (shards) is required");
     if (FLAGS_out.empty()) throw std::invalid_argument("--out DIR is required");
+    if (!(FLAGS_collective_timeout >= 0))
+      throw std::invalid_argument("--collective-timeout must be >= 0 (seconds, 0 = off)");
+    if (comm.world() > 1) rdvo::train::SetCollectiveTimeout(FLAGS_collective_timeout);
     const int threads = rdvo::cli::ApplyThreads();
     using rdvo::train::TrainOptions;
     TrainOptions o = TrainOptions::Preset(FLAGS_preset);
@@ -108,7 +114,9 @@ int Run(int argc, char** argv) {
   } catch (const std::exception& e) {
     std::fprintf(stderr, "rdvo train (rank %d): %s\n", comm.rank(), e.what());
     std::fflush(stderr);
-    return 1;
+    // The other ranks may not have seen this error (e.g. only rank 0 writes): end all of them, or they
+    // would wait forever in their next collective and this rank in MPI_Finalize. Exit status 1.
+    comm.Abort(1);
   }
 }
 

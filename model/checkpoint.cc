@@ -2,6 +2,8 @@
 
 #include <unistd.h>
 
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -55,13 +57,16 @@ void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet
 
   const std::string model_path = (fs::path(dir) / "model.pt").string();
   const std::string tmp = TempName(model_path);
+  errno = 0;
   try {
     torch::serialize::OutputArchive archive;
     Wrap(depth, pose)->save(archive);
     archive.save_to(tmp);
   } catch (const c10::Error& e) {
+    // The archive writer does not report the OS cause; errno (cleared above) still holds it (e.g. ENOSPC).
+    const std::string cause = errno ? std::string(" (") + std::strerror(errno) + ")" : std::string();
     fs::remove(tmp, ec);
-    throw std::runtime_error("cannot write " + model_path + ": " + e.what_without_backtrace());
+    throw std::runtime_error("cannot write " + model_path + ": " + e.what_without_backtrace() + cause);
   }
   fs::rename(tmp, model_path, ec);
   if (ec) throw std::runtime_error("cannot rename " + tmp + " to " + model_path + ": " + ec.message());

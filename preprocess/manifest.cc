@@ -2,6 +2,8 @@
 #include "preprocess/manifest.h"
 
 #include <algorithm>
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -147,10 +149,18 @@ void WriteManifest(const std::string& path, const Manifest& manifest) {
   }
   const std::string temp = path + ".tmp." + std::to_string(getpid());
   {
+    errno = 0;
     std::ofstream out(temp);
-    if (!out) throw std::runtime_error(temp + ": cannot write manifest");
-    out << m.ToJson().dump(2) << "\n";
-    if (!out) throw std::runtime_error(temp + ": write failed");
+    if (!out) throw std::runtime_error(temp + ": cannot write manifest: " + std::strerror(errno ? errno : EIO));
+    // Flush before checking: a buffered write that fails only at close (disk full) must not be renamed
+    // into place as a truncated manifest.
+    if (!(out << m.ToJson().dump(2) << "\n").flush()) {
+      const int err = errno ? errno : EIO;
+      out.close();
+      std::error_code ec;
+      fs::remove(temp, ec);
+      throw std::runtime_error(temp + ": write failed: " + std::strerror(err));
+    }
   }
   std::error_code ec;
   fs::rename(temp, path, ec);

@@ -17,6 +17,7 @@
 #include <stdexcept>
 #include <unistd.h>
 
+#include "common/fault_hooks.h"
 #include "geometry/camera.h"
 #include "preprocess/keyframes.h"
 
@@ -284,6 +285,14 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
         if (options.progress) std::fprintf(stderr, "\n[preprocess] %s is unusable (%s): rewriting\n", shard_path.c_str(), e.what());
       }
     }
+    // Temp files of this shard left by a killed run (ShardWriter names them <shard>.tmp.<pid>.<n>):
+    // each shard belongs to exactly one task, so whoever writes it now owns them.
+    {
+      std::error_code ec;
+      const std::string prefix = plan->file_name + ".tmp.";
+      for (const auto& e : fs::directory_iterator(manifest.root, ec))
+        if (e.path().filename().string().rfind(prefix, 0) == 0) fs::remove(e.path(), ec);
+    }
     ShardWriterOptions wo;
     wo.compression_level = options.compression_level;
     wo.shuffle = options.shuffle;
@@ -302,6 +311,7 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
       inflight.pop_front();
       if (next < plan->drive_indices.size()) launch();
       writer.AddDrive(pd.meta, pd.images, pd.depths);
+      fault::PausePoint("shard-write");  // test hook (common/fault_hooks.h): killed mid-shard
       done_frames += pd.source_frames;
       result.kept_frames += pd.meta.num_frames();
       ++done_drives;

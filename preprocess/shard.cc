@@ -41,6 +41,11 @@ class Hid {
   }
   hid_t get() const { return id_; }
   bool valid() const { return id_ >= 0; }
+  hid_t release() {
+    const hid_t id = id_;
+    id_ = -1;
+    return id;
+  }
 
  private:
   hid_t id_ = -1;
@@ -54,12 +59,33 @@ void SilenceHdf5() {
   (void)done;
 }
 
+// The operating-system cause HDF5 recorded on its error stack (its sec2 driver logs "errno = 28, error
+// message = 'No space left on device'"), as " (No space left on device)", or "" when there is none.
+std::string Hdf5OsCause() {
+  std::string cause;
+  H5Ewalk2(
+      H5E_DEFAULT, H5E_WALK_UPWARD,
+      [](unsigned, const H5E_error2_t* e, void* data) -> herr_t {
+        auto* out = static_cast<std::string*>(data);
+        if (!out->empty() || !e->desc) return 0;
+        const std::string d = e->desc;
+        const std::string key = "error message = '";
+        const auto a = d.find(key);
+        if (a == std::string::npos) return 0;
+        const auto b = d.find('\'', a + key.size());
+        *out = d.substr(a + key.size(), b == std::string::npos ? std::string::npos : b - a - key.size());
+        return 0;
+      },
+      &cause);
+  return cause.empty() ? std::string() : " (" + cause + ")";
+}
+
 Hid Check(hid_t id, const std::string& file, const std::string& what) {
-  if (id < 0) throw std::runtime_error(file + ": HDF5 error: " + what);
+  if (id < 0) throw std::runtime_error(file + ": HDF5 error: " + what + Hdf5OsCause());
   return Hid(id);
 }
 void CheckStatus(herr_t status, const std::string& file, const std::string& what) {
-  if (status < 0) throw std::runtime_error(file + ": HDF5 error: " + what);
+  if (status < 0) throw std::runtime_error(file + ": HDF5 error: " + what + Hdf5OsCause());
 }
 
 std::string DriveGroupName(size_t i) {
@@ -489,7 +515,10 @@ ShardSummary ShardWriter::Finish() {
     WriteScalarAttr<int32_t>(root, "num_drives", static_cast<int32_t>(impl_->summary.drives.size()), file);
     WriteScalarAttr<uint32_t>(root, "content_crc32", impl_->content_crc, file);
     CheckStatus(H5Fflush(root, H5F_SCOPE_GLOBAL), file, "flush");
-    impl_->file.Reset();
+    // Close explicitly and check: a failed close (disk full while writing the last metadata) must not
+    // be renamed into place.
+    const hid_t id = impl_->file.release();
+    CheckStatus(H5Fclose(id), file, "close");
   }
   std::error_code ec;
   fs::rename(impl_->temp_path, impl_->path, ec);

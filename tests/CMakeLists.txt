@@ -4,3 +4,20 @@ rdvo_add_test(cli_test SOURCES cli_test.cc LIBS rdvo_common)
 # Real single-node Slurm running both sbatch files (cluster/slurm_test.sh; exit 77 = Slurm absent).
 add_test(NAME cluster_slurm COMMAND bash ${CMAKE_SOURCE_DIR}/cluster/slurm_test.sh $<TARGET_FILE:rdvo>)
 set_tests_properties(cluster_slurm PROPERTIES LABELS cluster TIMEOUT 1500 SKIP_RETURN_CODE 77)
+
+# Fault tests (label `fault`, tests/fault_test.cc): the rdvo binary under mpirun -np 2, killed at exact
+# points by the test hooks of common/fault_hooks.h. One ctest entry per case (each < 60 s here).
+if(TARGET rdvo_train_testing)
+  add_executable(fault_test fault_test.cc)
+  target_link_libraries(fault_test PRIVATE rdvo_train GTest::gtest GTest::gtest_main)
+  rdvo_torch_target(fault_test)
+  foreach(case KillOneRank HungRankWatchdog SigtermToMpirun CheckpointWriteInterrupted UnwritableOutput
+          DiskFullPreprocess DiskFullCheckpoint PreprocessKilledMidShard)
+    add_test(NAME fault_${case} COMMAND fault_test --gtest_filter=FaultTest.${case})
+    set_tests_properties(fault_${case} PROPERTIES LABELS fault TIMEOUT 180 RUN_SERIAL ON
+      ENVIRONMENT "RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
+  endforeach()
+  # NaN/Inf in one rank's loss or input (RDVO_TEST_NAN_AT_STEP): in-process trainer under mpirun -np 2.
+  rdvo_add_mpi_test(fault_nan_mpi_test SOURCES fault_nan_mpi_test.cc LIBS rdvo_train rdvo_train_testing TIMEOUT 180)
+  set_tests_properties(fault_nan_mpi_test PROPERTIES LABELS "fault;mpi")
+endif()

@@ -2,10 +2,14 @@
 
 #include <mpi.h>
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
+#include <mutex>
 #include <stdexcept>
+#include <thread>
 
 namespace rdvo::train {
 namespace {
@@ -30,7 +34,56 @@ double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
+// ---- collective watchdog (see SetCollectiveTimeout) ----
+std::atomic<double> g_collective_timeout{0};
+std::atomic<double> g_collective_since{0};  // 0 = not inside a collective
+std::atomic<const char*> g_collective_name{""};
+std::atomic<int> g_watchdog_rank{-1};
+
+void WatchdogLoop() {
+  for (;;) {
+    const double timeout = g_collective_timeout.load();
+    std::this_thread::sleep_for(std::chrono::milliseconds(timeout > 0 && timeout < 4 ? 100 : 500));
+    const double since = g_collective_since.load();
+    if (timeout <= 0 || since <= 0 || Now() - since <= timeout) continue;
+    std::fprintf(stderr,
+                 "rdvo: rank %d blocked in %s for more than %g s (--collective-timeout): a peer rank is dead or "
+                 "hung; ending this rank (exit 3) so the launcher ends the job\n",
+                 g_watchdog_rank.load(), g_collective_name.load(), timeout);
+    std::fflush(stderr);
+    std::_Exit(3);
+  }
+}
+
+// Marks the calling thread as inside the collective `name` for the watchdog.
+class CollectiveScope {
+ public:
+  explicit CollectiveScope(const char* name) {
+    if (g_collective_timeout.load() <= 0) return;
+    g_collective_name.store(name);
+    g_collective_since.store(Now());
+    active_ = true;
+  }
+  ~CollectiveScope() {
+    if (active_) g_collective_since.store(0);
+  }
+  CollectiveScope(const CollectiveScope&) = delete;
+  CollectiveScope& operator=(const CollectiveScope&) = delete;
+
+ private:
+  bool active_ = false;
+};
+
 }  // namespace
+
+void SetCollectiveTimeout(double seconds) {
+  if (!(seconds >= 0)) throw std::invalid_argument("collective timeout must be >= 0 s");
+  g_collective_timeout.store(seconds);
+  static std::once_flag started;
+  if (seconds > 0) std::call_once(started, [] { std::thread(WatchdogLoop).detach(); });
+}
+
+double CollectiveTimeout() { return g_collective_timeout.load(); }
 
 bool LaunchedByMpi() {
   for (const char* v : {"OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "PMI_RANK"})
@@ -56,11 +109,21 @@ Communicator::Communicator() {
     MPI_Comm_rank(MPI_COMM_WORLD, &rank_);
     MPI_Comm_size(MPI_COMM_WORLD, &world_);
     MPI_Comm_set_errhandler(MPI_COMM_WORLD, MPI_ERRORS_RETURN);
+    g_watchdog_rank.store(rank_);
   }
 }
 
 void Communicator::Barrier() const {
-  if (use_mpi_ && world_ > 1) MpiCheck(MPI_Barrier(MPI_COMM_WORLD), "MPI_Barrier");
+  if (!use_mpi_ || world_ == 1) return;
+  CollectiveScope scope("MPI_Barrier");
+  MpiCheck(MPI_Barrier(MPI_COMM_WORLD), "MPI_Barrier");
+}
+
+void Communicator::Abort(int code) const {
+  std::fflush(stdout);
+  std::fflush(stderr);
+  if (use_mpi_ && world_ > 1) MPI_Abort(MPI_COMM_WORLD, code);
+  std::exit(code);
 }
 
 void Communicator::Broadcast(torch::Tensor& tensor, int root) const {
@@ -69,6 +132,7 @@ void Communicator::Broadcast(torch::Tensor& tensor, int root) const {
   const int64_t bytes = tensor.numel() * static_cast<int64_t>(tensor.element_size());
   auto* p = static_cast<char*>(tensor.data_ptr());
   const int64_t chunk = int64_t{1} << 28;
+  CollectiveScope scope("MPI_Bcast");
   for (int64_t off = 0; off < bytes; off += chunk)
     MpiCheck(MPI_Bcast(p + off, static_cast<int>(std::min(chunk, bytes - off)), MPI_BYTE, root, MPI_COMM_WORLD),
              "MPI_Bcast");
@@ -94,6 +158,7 @@ void Communicator::BroadcastModule(torch::nn::Module& module) const {
 void Communicator::BroadcastString(std::string& s, int root) const {
   if (!use_mpi_ || world_ == 1) return;
   int64_t n = static_cast<int64_t>(s.size());
+  CollectiveScope scope("MPI_Bcast");
   MpiCheck(MPI_Bcast(&n, 1, MPI_INT64_T, root, MPI_COMM_WORLD), "MPI_Bcast");
   s.resize(n);
   if (n > 0) MpiCheck(MPI_Bcast(s.data(), static_cast<int>(n), MPI_CHAR, root, MPI_COMM_WORLD), "MPI_Bcast");
@@ -102,6 +167,7 @@ void Communicator::BroadcastString(std::string& s, int root) const {
 void Communicator::AllreduceSum(float* data, int64_t count, int64_t chunk) const {
   if (!use_mpi_ || world_ == 1) return;
   TORCH_CHECK(chunk > 0, "allreduce chunk must be positive");
+  CollectiveScope scope("MPI_Allreduce");
   for (int64_t off = 0; off < count; off += chunk)
     MpiCheck(MPI_Allreduce(MPI_IN_PLACE, data + off, static_cast<int>(std::min(chunk, count - off)), MPI_FLOAT,
                            MPI_SUM, MPI_COMM_WORLD),
@@ -110,6 +176,7 @@ void Communicator::AllreduceSum(float* data, int64_t count, int64_t chunk) const
 
 void Communicator::AllreduceSum(double* data, int64_t count) const {
   if (!use_mpi_ || world_ == 1) return;
+  CollectiveScope scope("MPI_Allreduce");
   MpiCheck(MPI_Allreduce(MPI_IN_PLACE, data, static_cast<int>(count), MPI_DOUBLE, MPI_SUM, MPI_COMM_WORLD),
            "MPI_Allreduce");
 }
@@ -117,12 +184,14 @@ void Communicator::AllreduceSum(double* data, int64_t count) const {
 bool Communicator::AnyRank(bool flag) const {
   if (!use_mpi_ || world_ == 1) return flag;
   int v = flag ? 1 : 0;
+  CollectiveScope scope("MPI_Allreduce");
   MpiCheck(MPI_Allreduce(MPI_IN_PLACE, &v, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD), "MPI_Allreduce");
   return v != 0;
 }
 
 double Communicator::MaxOverRanks(double value) const {
   if (!use_mpi_ || world_ == 1) return value;
+  CollectiveScope scope("MPI_Allreduce");
   MpiCheck(MPI_Allreduce(MPI_IN_PLACE, &value, 1, MPI_DOUBLE, MPI_MAX, MPI_COMM_WORLD), "MPI_Allreduce");
   return value;
 }
@@ -167,6 +236,16 @@ GradientSynchronizer::GradientSynchronizer(std::vector<torch::Tensor> params, st
   }
   flat_ = torch::zeros({grad_count_ + buffer_count_ + num_scalars_ + 2}, torch::kFloat);
   data_ = flat_.data_ptr<float>();
+}
+
+void GradientSynchronizer::SaveBuffers() {
+  torch::NoGradGuard no_grad;
+  if (saved_buffers_.size() != buffers_.size()) {
+    saved_buffers_.clear();
+    for (const auto& b : buffers_) saved_buffers_.push_back(torch::empty_like(b));
+  }
+  for (size_t i = 0; i < buffers_.size(); ++i) saved_buffers_[i].copy_(buffers_[i]);
+  saved_valid_ = true;
 }
 
 GradientSynchronizer::Result GradientSynchronizer::Synchronize(const std::vector<double>& local_scalars,
@@ -220,10 +299,15 @@ GradientSynchronizer::Result GradientSynchronizer::Synchronize(const std::vector
       p.mutable_grad().copy_(flat_.narrow(0, off, p.numel()).view_as(p));
     off += p.numel();
   }
-  for (auto& b : buffers_) {
-    if (comm_.world() > 1) b.copy_(flat_.narrow(0, off, b.numel()).view_as(b));
+  for (size_t i = 0; i < buffers_.size(); ++i) {
+    auto& b = buffers_[i];
+    if (r.skip && saved_valid_)
+      b.copy_(saved_buffers_[i]);  // identical on every rank: they were synchronised after the last step
+    else if (comm_.world() > 1)
+      b.copy_(flat_.narrow(0, off, b.numel()).view_as(b));
     off += b.numel();
   }
+  saved_valid_ = false;
   r.seconds = Now() - t0;
   return r;
 }

@@ -34,6 +34,14 @@ class MpiSession {
   bool initialized_here_ = false;
 };
 
+// Collective watchdog: with seconds > 0, a background thread ends this process (exit status 3, one
+// line on stderr naming the rank and the operation) when one MPI collective of this file has blocked
+// for longer than `seconds`. mpirun/srun then end the whole job, so a hung peer (alive but stuck, e.g.
+// SIGSTOP or a dead NFS mount) cannot keep the job waiting forever; a *dead* peer is already noticed
+// by mpirun itself, which aborts the job within a second or two. 0 (default) = off.
+void SetCollectiveTimeout(double seconds);
+double CollectiveTimeout();
+
 class Communicator {
  public:
   // MPI_COMM_WORLD when MPI is initialised, otherwise a single local rank.
@@ -44,6 +52,11 @@ class Communicator {
   bool uses_mpi() const { return use_mpi_; }
 
   void Barrier() const;
+  // Ends every rank of the job (MPI_Abort) when running under MPI with more than one rank, else
+  // std::exit(code). For errors that only some ranks see (e.g. rank 0 cannot write a checkpoint):
+  // returning normally would leave the other ranks blocked in their next collective, and this rank
+  // in MPI_Finalize, forever.
+  [[noreturn]] void Abort(int code) const;
   // In-place broadcast of a contiguous CPU tensor from `root`.
   void Broadcast(torch::Tensor& tensor, int root = 0) const;
   // Every parameter and buffer of `module` from rank 0 (in named order; shapes must agree).
@@ -85,6 +98,10 @@ class GradientSynchronizer {
   static std::pair<std::vector<torch::Tensor>, std::vector<torch::Tensor>> CollectState(
       const std::vector<torch::nn::Module*>& modules);
 
+  // Copies the floating buffers (BN running statistics) before the forward pass of a step. When the
+  // step is then skipped (non-finite somewhere), Synchronize restores these copies on every rank
+  // instead of averaging the buffers the bad forward pass updated, so a NaN batch cannot poison them.
+  void SaveBuffers();
   Result Synchronize(const std::vector<double>& local_scalars, bool local_non_finite, bool stop_requested);
   int64_t size() const { return flat_.numel(); }
   const torch::Tensor& flat() const { return flat_; }
@@ -98,6 +115,8 @@ class GradientSynchronizer {
   int64_t grad_count_ = 0, buffer_count_ = 0;
   torch::Tensor flat_;
   float* data_ = nullptr;
+  std::vector<torch::Tensor> saved_buffers_;  // copies made by SaveBuffers()
+  bool saved_valid_ = false;                  // SaveBuffers() was called since the last Synchronize()
 };
 
 }  // namespace rdvo::train

@@ -8,13 +8,18 @@
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <cstring>
+#include <cerrno>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <numeric>
 #include <random>
+#include <regex>
 #include <sstream>
 #include <stdexcept>
 
+#include "common/fault_hooks.h"
 #include "geometry/se3.h"
 #include "model/checkpoint.h"
 #include "model/sequence.h"
@@ -342,6 +347,32 @@ void InstallStopSignalHandlers() {
 bool StopRequested() { return g_stop_signal != 0; }
 void ClearStopRequest() { g_stop_signal = 0; }
 
+namespace {
+// The newest complete checkpoint (a `ckpt-N` dir, or a `.ckpt-N.old` left by a kill while a checkpoint
+// of the same step was being replaced, with trainer_state.json) in `out`, or "" when there is none.
+std::string NewestCompleteCheckpoint(const fs::path& out) {
+  const std::regex re(R"((\.)?ckpt-(\d+)(\.old)?)");
+  std::string best;
+  long long best_step = -1;
+  bool best_old = true;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(out, ec)) {
+    std::smatch m;
+    const std::string n = e.path().filename().string();
+    if (!std::regex_match(n, m, re) || m[1].matched != m[3].matched) continue;
+    if (!fs::exists(e.path() / "trainer_state.json")) continue;
+    const long long step = std::stoll(m[2]);
+    const bool is_old = m[3].matched;
+    if (step > best_step || (step == best_step && best_old && !is_old)) {
+      best = e.path().string();
+      best_step = step;
+      best_old = is_old;
+    }
+  }
+  return best;
+}
+}  // namespace
+
 std::string ResolveCheckpoint(const std::string& path) {
   const fs::path p(path);
   if (fs::exists(p / "trainer_state.json")) return p.string();
@@ -351,10 +382,17 @@ std::string ResolveCheckpoint(const std::string& path) {
     std::getline(in, name);
     if (name.empty()) throw std::runtime_error((p / "latest").string() + ": empty");
     const fs::path dir = p / name;
-    if (!fs::exists(dir / "trainer_state.json"))
+    if (fs::exists(dir / "trainer_state.json")) return dir.string();
+    // Only possible after a kill between the two renames of SaveCheckpoint's same-step replacement
+    // (or after someone deleted the dir): take the newest complete checkpoint instead.
+    const std::string fallback = NewestCompleteCheckpoint(p);
+    if (fallback.empty())
       throw std::runtime_error((p / "latest").string() + " names " + dir.string() +
-                               ", which has no trainer_state.json");
-    return dir.string();
+                               ", which has no trainer_state.json, and " + p.string() +
+                               " holds no other complete checkpoint");
+    LOG(WARNING) << (p / "latest").string() << " names " << dir.string()
+                 << ", which is not a complete checkpoint; resuming from " << fallback << " instead";
+    return fallback;
   }
   throw std::runtime_error("no training checkpoint at " + path +
                            " (expected a checkpoint directory with trainer_state.json, or an output directory "
@@ -410,7 +448,27 @@ Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::sha
                                                  comm_);
   steps_per_epoch_ = StepsPerEpoch(train_->size(), comm_.world(), options_.batch);
   if (!resume_dir.empty()) LoadCheckpoint(resume_dir);
-  if (comm_.is_root()) fs::create_directories(out_dir_);
+  if (comm_.is_root()) {
+    // An unwritable --out must fail here, before any step, naming the path and the cause (the caller
+    // aborts every rank). Temp dirs of checkpoints a killed run did not finish are removed (one
+    // training job per output directory).
+    std::error_code ec;
+    fs::create_directories(out_dir_, ec);
+    if (ec || !fs::is_directory(out_dir_))
+      throw std::runtime_error("cannot create the output directory " + out_dir_ + ": " +
+                               (ec ? ec.message() : std::string("exists and is not a directory")));
+    const std::string probe = (fs::path(out_dir_) / ".write-test").string();
+    {
+      std::ofstream f(probe);
+      if (!f || !(f << "ok\n").flush())
+        throw std::runtime_error("cannot write into the output directory " + out_dir_ + ": " +
+                                 std::strerror(errno ? errno : EIO));
+    }
+    fs::remove(probe, ec);
+    const std::regex stale(R"(\.ckpt-\d+\.tmp)");
+    for (const auto& e : fs::directory_iterator(out_dir_, ec))
+      if (std::regex_match(e.path().filename().string(), stale)) fs::remove_all(e.path(), ec);
+  }
   comm_.Barrier();
 }
 
@@ -475,9 +533,20 @@ Trainer::StepLog Trainer::Step() {
   LossOptions lo = options_.loss;
   lo.reprojection.multi_view = MultiViewNow();
   optimizer_->zero_grad();
-  const LossTerms terms = TrainingLoss(depth_, pose_, batch, lo, model_config_.rotation);
+  sync_->SaveBuffers();  // a skipped step must not keep BN statistics from its (non-finite) forward
+  const bool inject_nan = fault::InjectNanAt(global_step_ + 1, comm_.rank());  // test hook (fault_hooks.h)
+  TrainBatch poisoned;
+  if (inject_nan && fault::NanWhere() == "input") {
+    poisoned = batch;
+    poisoned.images = batch.images.clone();
+    poisoned.images.view({-1})[0] = std::numeric_limits<float>::quiet_NaN();
+  }
+  LossTerms terms = TrainingLoss(depth_, pose_, poisoned.images.defined() ? poisoned : batch, lo,
+                                 model_config_.rotation);
+  if (inject_nan && !poisoned.images.defined()) terms.total = terms.total * std::numeric_limits<float>::quiet_NaN();
   const bool local_bad = !std::isfinite(terms.total.item<double>());
   if (!local_bad) terms.total.backward();
+  fault::PausePoint("train-step:" + std::to_string(global_step_ + 1), comm_.rank());
   std::vector<double> scalars;
   for (const auto& name : TermNames()) {
     const auto it = terms.terms.find(name);
@@ -524,9 +593,12 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
   for (const auto& [k, v] : log.terms) line["loss"][k] = v;
   last_metrics_ = line;
   {
-    std::ofstream out((fs::path(out_dir_) / "metrics.jsonl").string(), std::ios::app);
-    if (!out) throw std::runtime_error(out_dir_ + "/metrics.jsonl: cannot open for appending");
-    out << line.dump() << "\n";
+    const std::string path = (fs::path(out_dir_) / "metrics.jsonl").string();
+    errno = 0;
+    std::ofstream out(path, std::ios::app);
+    if (!out) throw std::runtime_error(path + ": cannot open for appending: " + std::strerror(errno ? errno : EIO));
+    if (!(out << line.dump() << "\n").flush())
+      throw std::runtime_error(path + ": write failed: " + std::strerror(errno ? errno : EIO));
   }
   if (options_.quiet || options_.log_every == 0 || log.step % options_.log_every != 0) return;
   const int64_t total_steps = options_.max_steps > 0 ? std::min<int64_t>(options_.max_steps, options_.epochs * steps_per_epoch_)
@@ -557,43 +629,72 @@ std::string Trainer::SaveCheckpoint() {
   std::snprintf(name, sizeof(name), "ckpt-%08ld", static_cast<long>(global_step_));
   const fs::path final_dir = fs::path(out_dir_) / name;
   if (comm_.is_root()) {
+    // Crash safety: everything goes into a hidden temp dir; trainer_state.json (what marks a complete
+    // checkpoint, see ResolveCheckpoint) is written last; the dir is renamed into place in one step and
+    // only then does `latest` (itself written via temp + rename) name it. A kill at any point leaves
+    // `latest` naming a complete checkpoint. Errors (disk full, unwritable dir) remove the temp dir and
+    // throw naming the path and the cause; the previous checkpoints are untouched.
     const fs::path tmp = fs::path(out_dir_) / (std::string(".") + name + ".tmp");
     std::error_code ec;
-    fs::remove_all(tmp, ec);
-    fs::create_directories(tmp);
-    model::SaveModel(tmp.string(), model_config_, depth_, pose_);
-    {
-      torch::serialize::OutputArchive archive;
-      optimizer_->save(archive);
-      archive.save_to((tmp / "optimizer.pt").string());
+    try {
+      fs::remove_all(tmp, ec);
+      fs::create_directories(tmp);
+      model::SaveModel(tmp.string(), model_config_, depth_, pose_);
+      {
+        const std::string opt_path = (tmp / "optimizer.pt").string();
+        errno = 0;
+        try {
+          torch::serialize::OutputArchive archive;
+          optimizer_->save(archive);
+          archive.save_to(opt_path);
+        } catch (const c10::Error& e) {
+          throw std::runtime_error("cannot write " + opt_path + ": " + e.what_without_backtrace() +
+                                   (errno ? std::string(" (") + std::strerror(errno) + ")" : std::string()));
+        }
+      }
+      json config = ReadJson((tmp / "config.json").string());
+      config["train"] = options_.ToJson();
+      model::WriteJsonAtomic((tmp / "config.json").string(), config);
+      fault::PausePoint("ckpt-write");  // test hook: killed here, nothing under the final name yet
+      json state;
+      state["epoch"] = epoch_;
+      state["step_in_epoch"] = step_in_epoch_;
+      state["global_step"] = global_step_;
+      state["skipped_steps"] = skipped_steps_;
+      state["world"] = comm_.world();
+      state["batch"] = options_.batch;
+      state["sampler"] = {{"dataset_size", train_->size()},
+                          {"epoch", epoch_},
+                          {"position", step_in_epoch_ * options_.batch},
+                          {"steps_per_epoch", steps_per_epoch_},
+                          {"seed", options_.seed},
+                          {"shuffle", options_.shuffle}};
+      {
+        auto gen = at::detail::getDefaultCPUGenerator();
+        std::lock_guard<std::mutex> lock(gen.mutex());
+        state["rng"] = {{"torch_cpu", Hex(gen.get_state())}};
+      }
+      state["last_metrics"] = last_metrics_;
+      state["config"] = {{"model", model_config_.ToJson()}, {"train", options_.ToJson()}};
+      model::WriteJsonAtomic((tmp / "trainer_state.json").string(), state);
+      // Replacing a checkpoint of the same step (e.g. a resumed run that ends where it started): move
+      // the old one aside first, so a kill between the renames leaves it as `.<name>.old`, which
+      // ResolveCheckpoint still finds.
+      const fs::path old = fs::path(out_dir_) / (std::string(".") + name + ".old");
+      const bool replacing = fs::exists(final_dir);
+      if (replacing) {
+        fs::remove_all(old, ec);
+        fs::rename(final_dir, old);
+      }
+      fs::rename(tmp, final_dir);
+      fault::PausePoint("ckpt-latest");  // test hook: the new dir is complete, `latest` is not updated yet
+      model::WriteFileAtomic((fs::path(out_dir_) / "latest").string(), std::string(name) + "\n");
+      if (replacing) fs::remove_all(old, ec);
+    } catch (const std::exception& e) {
+      fs::remove_all(tmp, ec);
+      throw std::runtime_error("cannot write checkpoint " + final_dir.string() + ": " + e.what() +
+                               " (the previous checkpoints and `latest` are unchanged)");
     }
-    json config = ReadJson((tmp / "config.json").string());
-    config["train"] = options_.ToJson();
-    model::WriteJsonAtomic((tmp / "config.json").string(), config);
-    json state;
-    state["epoch"] = epoch_;
-    state["step_in_epoch"] = step_in_epoch_;
-    state["global_step"] = global_step_;
-    state["skipped_steps"] = skipped_steps_;
-    state["world"] = comm_.world();
-    state["batch"] = options_.batch;
-    state["sampler"] = {{"dataset_size", train_->size()},
-                        {"epoch", epoch_},
-                        {"position", step_in_epoch_ * options_.batch},
-                        {"steps_per_epoch", steps_per_epoch_},
-                        {"seed", options_.seed},
-                        {"shuffle", options_.shuffle}};
-    {
-      auto gen = at::detail::getDefaultCPUGenerator();
-      std::lock_guard<std::mutex> lock(gen.mutex());
-      state["rng"] = {{"torch_cpu", Hex(gen.get_state())}};
-    }
-    state["last_metrics"] = last_metrics_;
-    state["config"] = {{"model", model_config_.ToJson()}, {"train", options_.ToJson()}};
-    model::WriteJsonAtomic((tmp / "trainer_state.json").string(), state);
-    fs::remove_all(final_dir, ec);
-    fs::rename(tmp, final_dir);
-    model::WriteFileAtomic((fs::path(out_dir_) / "latest").string(), std::string(name) + "\n");
   }
   comm_.Barrier();
   return final_dir.string();
