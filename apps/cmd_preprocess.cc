@@ -2,6 +2,7 @@
 #include <gflags/gflags.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <exception>
 #include <sstream>
 #include <string>
@@ -119,7 +120,11 @@ int Run(int argc, char** argv) {
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "rdvo preprocess: error: %s\n", e.what());
-    return 1;
+    // _Exit, not return: after a failed write (disk full) HDF5 keeps the shard's temp file open (its
+    // close fails too; the file itself is already removed) and its atexit clean-up then crashes.
+    std::fflush(stdout);
+    std::fflush(stderr);
+    std::_Exit(1);
   }
 }
 

@@ -4,6 +4,7 @@
 
 #include <cerrno>
 #include <cstring>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -24,6 +25,33 @@ std::shared_ptr<torch::nn::Module> Wrap(const DepthNet& depth, const PoseNet& po
   root->register_module("depth", depth);
   root->register_module("pose", pose);
   return root;
+}
+
+// Writes `archive` to `path` via a temp name + rename, with every write checked. libtorch 1.13 writes
+// the zip's end record from ~PyTorchStreamWriter, so a failed write to a file (disk full) would throw
+// from a destructor and terminate the process; here the writer callback never fails towards libtorch,
+// records the first OS error and the caller throws it (naming the file and errno's cause) afterwards.
+void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::string& path) {
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  FILE* f = std::fopen(tmp.c_str(), "wb");
+  if (!f) throw std::runtime_error("cannot open " + tmp + " for writing: " + std::strerror(errno));
+  int err = 0;
+  archive.save_to([&](const void* data, size_t n) -> size_t {
+    if (!err && n > 0 && std::fwrite(data, 1, n, f) != n) err = errno ? errno : EIO;
+    return n;
+  });
+  if (std::fflush(f) != 0 && !err) err = errno ? errno : EIO;
+  if (std::fclose(f) != 0 && !err) err = errno ? errno : EIO;
+  std::error_code ec;
+  if (err) {
+    fs::remove(tmp, ec);
+    throw std::runtime_error("cannot write " + path + ": " + std::strerror(err));
+  }
+  fs::rename(tmp, path, ec);
+  if (ec) {
+    fs::remove(tmp);
+    throw std::runtime_error("cannot rename " + tmp + " to " + path + ": " + ec.message());
+  }
 }
 
 }  // namespace
@@ -56,20 +84,13 @@ void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet
   if (ec) throw std::runtime_error("cannot create checkpoint directory " + dir + ": " + ec.message());
 
   const std::string model_path = (fs::path(dir) / "model.pt").string();
-  const std::string tmp = TempName(model_path);
-  errno = 0;
   try {
     torch::serialize::OutputArchive archive;
     Wrap(depth, pose)->save(archive);
-    archive.save_to(tmp);
+    SaveArchiveChecked(archive, model_path);
   } catch (const c10::Error& e) {
-    // The archive writer does not report the OS cause; errno (cleared above) still holds it (e.g. ENOSPC).
-    const std::string cause = errno ? std::string(" (") + std::strerror(errno) + ")" : std::string();
-    fs::remove(tmp, ec);
-    throw std::runtime_error("cannot write " + model_path + ": " + e.what_without_backtrace() + cause);
+    throw std::runtime_error("cannot write " + model_path + ": " + e.what_without_backtrace());
   }
-  fs::rename(tmp, model_path, ec);
-  if (ec) throw std::runtime_error("cannot rename " + tmp + " to " + model_path + ": " + ec.message());
 
   // Keep other components' keys in config.json.
   const std::string config_path = (fs::path(dir) / "config.json").string();

@@ -26,13 +26,13 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct Setup {
+struct NanSetup {
   model::ModelConfig cfg;
   std::shared_ptr<VectorWindowSource> data;
 };
 
-Setup Make(const std::string& norm) {
-  Setup s;
+NanSetup Make(const std::string& norm) {
+  NanSetup s;
   s.cfg = model::ModelConfig::Preset("tiny");
   s.cfg.norm = model::ParseNormType(norm);
   testing::SceneOptions so;
@@ -57,7 +57,7 @@ TrainOptions Options(int64_t steps) {
 }
 
 // State of both nets + the step count; identical on every rank is checked against rank 0's copy.
-torch::Tensor RunSteps(const Setup& s, int64_t steps, const std::string& out, const Communicator& comm) {
+torch::Tensor RunSteps(const NanSetup& s, int64_t steps, const std::string& out, const Communicator& comm) {
   Trainer t(Options(steps), s.cfg, s.data, nullptr, comm, out);
   const auto summary = t.Run();
   EXPECT_EQ(summary.steps, steps);
@@ -98,7 +98,7 @@ TEST(FaultNan, OneRankNonFiniteSkipsTheStepEverywhere) {
            {"group", "loss"}, {"group", "input"}, {"batch", "input"}}) {
     {
       SCOPED_TRACE(norm + " / NaN in the " + where);
-      const Setup s = Make(norm);
+      const NanSetup s = Make(norm);
       const std::string dir = SharedTempDir(comm, "rdvo-nan");
       unsetenv("RDVO_TEST_NAN_AT_STEP");
       const auto before = RunSteps(s, 2, dir + "/a", comm);  // state after steps 1-2, no fault

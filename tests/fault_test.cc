@@ -62,7 +62,7 @@ class Background {
     pid_ = fork();
     if (pid_ == 0) {
       setpgid(0, 0);
-      const std::string full = "exec " + cmd + " > " + Q(log) + " 2>&1";
+      const std::string full = "exec env " + cmd + " > " + Q(log) + " 2>&1";
       execl("/bin/sh", "sh", "-c", full.c_str(), static_cast<char*>(nullptr));
       _exit(127);
     }
@@ -157,10 +157,10 @@ class FaultTest : public ::testing::Test {
 
 // Every parameter and buffer of two checkpoints, bit for bit.
 void ExpectSameWeights(const fs::path& a, const fs::path& b) {
-  const auto ma = model::LoadModel(a.string());
-  const auto mb = model::LoadModel(b.string());
+  auto ma = model::LoadModel(a.string());
+  auto mb = model::LoadModel(b.string());
   int64_t compared = 0;
-  for (const auto& [na, nb] : {std::pair<torch::nn::Module*, torch::nn::Module*>{ma.depth.get(), mb.depth.get()},
+  for (const auto& [na, nb] : std::vector<std::pair<torch::nn::Module*, torch::nn::Module*>>{{ma.depth.get(), mb.depth.get()},
                                {ma.pose.get(), mb.pose.get()}}) {
     const auto pa = na->named_parameters(true), pb = nb->named_parameters(true);
     ASSERT_EQ(pa.size(), pb.size());
