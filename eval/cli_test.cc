@@ -34,18 +34,9 @@ using rdvo::testing::TempDir;
 
 std::string Q(const fs::path& p) { return "'" + p.string() + "'"; }
 
-// Runs the command with stdout to `out` (returned parsed) and stderr captured.
+// `rdvo ARGS` with stdout to `out`, parsed.
 nlohmann::json RunJson(const std::string& args, const fs::path& out) {
-  const CommandResult r = RunCommand("(" + RdvoBin() + " " + args + " > " + Q(out) + ")");
-  EXPECT_EQ(r.exit_code, 0) << args << "\n" << r.output;
-  std::ifstream in(out);
-  nlohmann::json j;
-  try {
-    in >> j;
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << args << ": stdout is not JSON: " << e.what();
-  }
-  return j;
+  return rdvo::testing::RunJsonCommand(RdvoBin() + " " + args, out);
 }
 
 // A failing run: exit != 0 and exactly one non-empty output line, "rdvo CMD: ..." containing every needle.

@@ -29,19 +29,7 @@ bool HaveNumpy() {
   return fs::exists("/usr/bin/python3") && RunCommand("/usr/bin/python3 -c 'import numpy'").exit_code == 0;
 }
 
-// Runs `cmd`, its stdout into a file parsed as JSON; stderr is reported on failure.
-nlohmann::json RunJson(const std::string& cmd, const fs::path& out) {
-  const CommandResult r = RunCommand("(" + cmd + " > '" + out.string() + "')");
-  EXPECT_EQ(r.exit_code, 0) << cmd << "\n" << r.output;
-  std::ifstream in(out);
-  nlohmann::json j;
-  try {
-    in >> j;
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << cmd << ": output is not JSON: " << e.what();
-  }
-  return j;
-}
+nlohmann::json RunJson(const std::string& cmd, const fs::path& out) { return rdvo::testing::RunJsonCommand(cmd, out); }
 
 // 4 significant digits: |a - b| <= 5e-5 max(|a|, |b|); values below `floor` (round-off, e.g. acos near 1
 // for identical trajectories) count as zero.

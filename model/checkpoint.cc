@@ -27,7 +27,9 @@ std::shared_ptr<torch::nn::Module> Wrap(const DepthNet& depth, const PoseNet& po
   return root;
 }
 
-// Writes `archive` to `path` via a temp name + rename, with every write checked. libtorch 1.13 writes
+}  // namespace
+
+// See checkpoint.h. Writes via a temp name + rename, with every write checked. libtorch 1.13 writes
 // the zip's end record from ~PyTorchStreamWriter, so a failed write to a file (disk full) would throw
 // from a destructor and terminate the process; here the writer callback never fails towards libtorch,
 // records the first OS error and the caller throws it (naming the file and errno's cause) afterwards.
@@ -53,8 +55,6 @@ void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::str
     throw std::runtime_error("cannot rename " + tmp + " to " + path + ": " + ec.message());
   }
 }
-
-}  // namespace
 
 void WriteFileAtomic(const std::string& path, const std::string& bytes) {
   const std::string tmp = TempName(path);

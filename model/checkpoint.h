@@ -15,6 +15,10 @@
 #include "model/depth_net.h"
 #include "model/pose_net.h"
 
+namespace torch::serialize {
+class OutputArchive;
+}
+
 namespace rdvo::model {
 
 void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet& depth, const PoseNet& pose);
@@ -33,6 +37,11 @@ ModelConfig LoadModelConfig(const std::string& dir);
 
 // Throws std::runtime_error listing the differing fields, prefixed with `where`.
 void CheckConfigMatches(const ModelConfig& expected, const ModelConfig& found, const std::string& where);
+
+// Saves a torch archive to `path` (temp name + rename) with every write checked: a full disk or an
+// I/O error throws std::runtime_error naming the file and the OS cause instead of terminating the
+// process (libtorch 1.13 finishes the zip in a destructor).
+void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::string& path);
 
 // Atomic file helpers (temp file in the same directory + rename).
 void WriteFileAtomic(const std::string& path, const std::string& bytes);

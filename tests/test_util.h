@@ -2,11 +2,13 @@
 #pragma once
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
 #include <filesystem>
+#include <fstream>
 #include <string>
 
 namespace rdvo::testing {
@@ -86,6 +88,21 @@ inline CommandResult RunCommand(const std::string& cmd) {
   const int status = pclose(pipe);
   r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   return r;
+}
+
+// Runs a shell command with its stdout redirected to `out` and returns that file parsed as JSON
+// (stderr is in the failure message). A non-zero exit or non-JSON output is a test failure.
+inline nlohmann::json RunJsonCommand(const std::string& cmd, const std::filesystem::path& out) {
+  const CommandResult r = RunCommand("(" + cmd + " > '" + out.string() + "')");
+  EXPECT_EQ(r.exit_code, 0) << cmd << "\n" << r.output;
+  std::ifstream in(out);
+  nlohmann::json j;
+  try {
+    in >> j;
+  } catch (const std::exception& e) {
+    ADD_FAILURE() << cmd << ": output is not JSON: " << e.what();
+  }
+  return j;
 }
 
 // Expects f() to throw a std::exception whose message contains `needle`.

@@ -638,21 +638,11 @@ std::string Trainer::SaveCheckpoint() {
       fs::create_directories(tmp);
       model::SaveModel(tmp.string(), model_config_, depth_, pose_);
       {
-        // Not archive.save_to(path): libtorch 1.13 finishes the zip in a destructor, so a full disk
-        // would terminate the process. Checked writes instead; the first OS error is thrown after.
+        // Not archive.save_to(path): a full disk would terminate the process (see checkpoint.h).
         const std::string opt_path = (tmp / "optimizer.pt").string();
         torch::serialize::OutputArchive archive;
         optimizer_->save(archive);
-        std::FILE* f = std::fopen(opt_path.c_str(), "wb");
-        if (!f) throw std::runtime_error("cannot open " + opt_path + " for writing: " + std::strerror(errno));
-        int err = 0;
-        archive.save_to([&](const void* data, size_t n) -> size_t {
-          if (!err && n > 0 && std::fwrite(data, 1, n, f) != n) err = errno ? errno : EIO;
-          return n;
-        });
-        if (std::fflush(f) != 0 && !err) err = errno ? errno : EIO;
-        if (std::fclose(f) != 0 && !err) err = errno ? errno : EIO;
-        if (err) throw std::runtime_error("cannot write " + opt_path + ": " + std::strerror(err));
+        model::SaveArchiveChecked(archive, opt_path);
       }
       json config = ReadJson((tmp / "config.json").string());
       config["train"] = options_.ToJson();
