@@ -57,7 +57,9 @@ TEST_F(LearningTest, UnsupervisedLowersPhotometricBy30Percent) {
   auto train = std::make_shared<VectorWindowSource>(testing::SceneWindows(Scene(3), 4, 2000));
   rdvo::testing::TempDir dir("rdvo-learn-unsup");
   Communicator comm;
-  Trainer t(Fast(TrainMode::kUnsupervised, 150, 1e-3), Tiny(), train, nullptr, comm, dir.path().string());
+  // Paper preset (smoothness 1.0). lr 1e-3 stays on the plateau of tiny pose outputs (measured
+  // 0.0702 -> 0.0695 in 200 steps); lr 3e-4, 300 steps: 0.0702 -> 0.0338 (-52 %), 1 thread.
+  Trainer t(Fast(TrainMode::kUnsupervised, 300, 3e-4), Tiny(), train, nullptr, comm, dir.path().string());
   const auto lo = t.options().loss;
   const double before = Evaluate(t.depth(), t.pose(), *train, lo, Tiny().rotation).at("photometric");
   t.Run();
@@ -71,7 +73,9 @@ TEST_F(LearningTest, OverfittingRealKittiWindowsHalvesPhotometric) {
   // (1.0 on unnormalised inverse depth) smoothness flattens the depth map on these frames (spatial
   // std of xi 0.03 after 300 steps) and the warp can then only remove ~38 % of the error.
   // Measured on 1 thread, KITTI_sequence_2 frames 0-2 and 3-5 at 32x104, paper preset otherwise:
-  //   smoothness 0, lr 3e-4, 600 steps: 0.0596 -> 0.0248 (-58 %);  400 steps: -> 0.0283;
+  //   smoothness 0, lr 3e-4, 900 steps: 0.0596 -> 0.0268 (-55 %);  600 steps: -> 0.0327 (-45 %; -58 % with
+  //   the model code before the ConvLSTM first-frame / sub-pixel deconv rewrites: the ~250-step plateau
+  //   makes the exact trajectory sensitive to rounding);
   //   smoothness 1, lr 3e-4, 400 steps: -> 0.0370;  lr 1e-3 (any smoothness): stays ~0.055.
   // The pose net's translations start ~1e-4 (pose_scale 0.01): the error stays flat for ~250 steps
   // until they grow, then drops (free depth with the ground-truth poses reaches 0.018, so the warp of
@@ -82,7 +86,7 @@ TEST_F(LearningTest, OverfittingRealKittiWindowsHalvesPhotometric) {
       testing::KittiOdomWindows(seq.string(), 2, 3, 0, 3, Tiny().height, Tiny().width));
   rdvo::testing::TempDir dir("rdvo-learn-kitti");
   Communicator comm;
-  TrainOptions o = Fast(TrainMode::kUnsupervised, 600, 3e-4);
+  TrainOptions o = Fast(TrainMode::kUnsupervised, 900, 3e-4);
   o.loss.weights.smoothness = 0.0;
   Trainer t(o, Tiny(), train, nullptr, comm, dir.path().string());
   const auto lo = t.options().loss;
