@@ -5,6 +5,7 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <cstdio>
 
 #include "geometry/se3.h"
 #include "train/test_scene.h"
@@ -89,7 +90,10 @@ TEST_F(LossesTest, ReprojectionOnSyntheticSceneExactVsPerturbed) {
   P_bad.index_put_({0, torch::indexing::Slice(1), 0, 3}, P_bad.index({0, torch::indexing::Slice(1), 0, 3}) + 0.15);
   const auto bad = MultiViewReprojection(images, xi.detach(), P_bad, K, opt);
   const double e = exact.loss.item<double>(), b = bad.loss.item<double>();
-  EXPECT_LT(e, 0.1);  // measured 0.075 at 32x104: texture aliasing limits bilinear reprojection (see report)
+  std::printf("exact reprojection %.4f, perturbed %.4f\n", e, b);
+  // Measured 0.0235 at 32x104 (0.075 before the scene band-limited its textures): what remains is
+  // bilinear resampling of texture that is still close to the Nyquist rate.
+  EXPECT_LT(e, 0.04);
   EXPECT_GT(b, 3.0 * e) << "exact " << e << " perturbed " << b;
   opt.photometric = PhotometricKind::kSsim;
   const double es = MultiViewReprojection(images, xi.detach(), P.detach(), K, opt).loss.item<double>();
