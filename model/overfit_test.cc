@@ -61,7 +61,7 @@ TEST(OverfitTest, TinyFitsThreeFrameSequence) {
     (l_depth / depth0 + l_pose / pose0).backward();
     if (steps == 0) {
       // The hidden-state half of the first pose ConvLSTM's weights only gets gradient through h_{t-1}.
-      const auto& w = pose->named_parameters()["enc0_lstm.conv.weight"];
+      const torch::Tensor w = pose->named_parameters()["enc0_lstm.conv.weight"];  // a copy: the dict is a temporary
       const int64_t in = w.size(1) - w.size(0) / 4;
       state_grad_seen = w.grad().narrow(1, in, w.size(0) / 4).abs().sum().item<double>() > 0.0;
     }
