@@ -4,6 +4,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 namespace rdvo::cli::bench {
 
@@ -17,6 +18,8 @@ int BenchTrainRank(int argc, char** argv);
 // Peak resident set size since the last ResetPeakRss() (VmHWM; falls back to ru_maxrss).
 void ResetPeakRss();
 double PeakRssMb();
+// The non-empty items of `s` split at `sep` ("tiny,,small" -> {tiny, small}).
+std::vector<std::string> SplitList(const std::string& s, char sep);
 // Runs `cmd` through the shell, returns its stdout+stderr; throws with the output on a non-zero exit.
 std::string RunCapture(const std::string& cmd);
 

@@ -49,15 +49,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-std::vector<std::string> Split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::stringstream ss(s);
-  std::string item;
-  while (std::getline(ss, item, sep))
-    if (!item.empty()) out.push_back(item);
-  return out;
-}
-
 using rdvo::cli::bench::PeakRssMb;
 using rdvo::cli::bench::ResetPeakRss;
 
@@ -135,7 +126,7 @@ int BenchModel(int argc, char** argv) {
   }
   std::vector<ModelConfig> configs;
   try {
-    for (const auto& name : Split(config_list, ',')) {
+    for (const auto& name : rdvo::cli::bench::SplitList(config_list, ',')) {
       ModelConfig c = ModelConfig::Preset(name);
       if (FLAGS_height > 0) c.height = FLAGS_height;
       if (FLAGS_width > 0) c.width = FLAGS_width;

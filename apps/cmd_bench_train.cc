@@ -65,6 +65,16 @@ DECLARE_string(train_preset);
 namespace rdvo::cli::bench {
 
 namespace fs = std::filesystem;
+
+std::vector<std::string> SplitList(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, sep))
+    if (!item.empty()) out.push_back(item);
+  return out;
+}
+
 using Clock = std::chrono::steady_clock;
 using nlohmann::json;
 
@@ -96,19 +106,10 @@ namespace {
 
 double Seconds(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-std::vector<std::string> Split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::stringstream ss(s);
-  std::string item;
-  while (std::getline(ss, item, sep))
-    if (!item.empty()) out.push_back(item);
-  return out;
-}
-
 // The presets of --config with --height/--width/--width_mult overrides (defaults: `fallback`).
 std::vector<model::ModelConfig> Configs(const std::string& fallback, int default_height = 0, int default_width = 0) {
   std::vector<model::ModelConfig> out;
-  for (const auto& name : Split(FLAGS_config.empty() ? fallback : FLAGS_config, ',')) {
+  for (const auto& name : SplitList(FLAGS_config.empty() ? fallback : FLAGS_config, ',')) {
     model::ModelConfig c = model::ModelConfig::Preset(name);
     if (default_height > 0) c.height = default_height;
     if (default_width > 0) c.width = default_width;
