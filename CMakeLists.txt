@@ -66,7 +66,8 @@ set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
 # One interface target carrying the common deps for all rdvo libraries.
 add_library(rdvo_common INTERFACE)
 target_include_directories(rdvo_common INTERFACE ${CMAKE_SOURCE_DIR})
-target_link_libraries(rdvo_common INTERFACE PkgConfig::GLOG PkgConfig::GFLAGS Eigen3::Eigen OpenMP::OpenMP_CXX)
+target_link_libraries(rdvo_common INTERFACE PkgConfig::GLOG PkgConfig::GFLAGS Eigen3::Eigen OpenMP::OpenMP_CXX
+  rdvo_files)
 # No absolute paths on compile lines: they would differ between clones and defeat ccache (base dir).
 # Tests get the source dir from CTest's environment (RDVO_SOURCE_DIR); the binary from a generated
 # header that only apps/cmd_bench.cc includes.
@@ -109,6 +110,7 @@ function(rdvo_add_test name)
   endif()
 endfunction()
 
+add_subdirectory(common)
 add_subdirectory(geometry)
 add_subdirectory(model)
 add_subdirectory(preprocess)

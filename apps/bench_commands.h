@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include "apps/command.h"
+
 namespace rdvo::cli::bench {
 
 int BenchTrain(int argc, char** argv);
@@ -19,7 +21,7 @@ int BenchTrainRank(int argc, char** argv);
 void ResetPeakRss();
 double PeakRssMb();
 // The non-empty items of `s` split at `sep` ("tiny,,small" -> {tiny, small}).
-std::vector<std::string> SplitList(const std::string& s, char sep);
+using cli::SplitList;
 // Runs `cmd` through the shell, returns its stdout+stderr; throws with the output on a non-zero exit.
 std::string RunCapture(const std::string& cmd);
 

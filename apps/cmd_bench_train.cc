@@ -66,15 +66,6 @@ namespace rdvo::cli::bench {
 
 namespace fs = std::filesystem;
 
-std::vector<std::string> SplitList(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::stringstream ss(s);
-  std::string item;
-  while (std::getline(ss, item, sep))
-    if (!item.empty()) out.push_back(item);
-  return out;
-}
-
 using Clock = std::chrono::steady_clock;
 using nlohmann::json;
 

@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "apps/command.h"
+#include "common/atomic_file.h"
 
 // Shared (apps/shared_flags.cc): --out (default demo_out), --kitti-raw / --kitti-odom (run the demo on
 // real data instead of the synthetic scene), --config (default tiny), --mode (default supervised).
@@ -133,9 +134,8 @@ std::string ReadFile(const fs::path& p) {
 }
 
 void WriteReport(const fs::path& out, const DemoRunner& runner, const std::string& data_desc) {
-  const fs::path tmp = out / "report.md.tmp";
+  std::ostringstream r;
   {
-    std::ofstream r(tmp);
     r << "# rdvo demo report\n\n";
     r << "Data: " << data_desc << ". Model config `" << FLAGS_config << "`, " << FLAGS_ranks
       << " MPI ranks, " << FLAGS_train_steps << " steps, mode " << FLAGS_mode << ".\n\n";
@@ -153,7 +153,7 @@ void WriteReport(const fs::path& out, const DemoRunner& runner, const std::strin
     }
     r << "\nLogs of every stage: [logs/](logs/)\n";
   }
-  fs::rename(tmp, out / "report.md");
+  files::WriteFileAtomic((out / "report.md").string(), r.str());
 }
 
 int Run(int argc, char** argv) {

@@ -28,15 +28,6 @@ namespace {
 namespace fs = std::filesystem;
 using namespace rdvo;
 
-std::vector<std::string> SplitList(const std::string& s) {
-  std::vector<std::string> out;
-  std::stringstream ss(s);
-  std::string item;
-  while (std::getline(ss, item, ','))
-    if (!item.empty()) out.push_back(item);
-  return out;
-}
-
 void Plot(const eval::OdomResult& r, const std::string& dir) {
   const std::string label = r.label.empty() ? "seq" : r.label;
   eval::PlotSeries gt{"ground truth", {}, 0, 0, 0};
@@ -68,12 +59,12 @@ void Plot(const eval::OdomResult& r, const std::string& dir) {
 int Run(int argc, char** argv) {
   try {
     if (argc > 1) throw std::invalid_argument(std::string("unexpected argument '") + argv[1] + "'");
-    const std::vector<std::string> gts = SplitList(FLAGS_gt), preds = SplitList(FLAGS_pred);
+    const std::vector<std::string> gts = cli::SplitList(FLAGS_gt), preds = cli::SplitList(FLAGS_pred);
     if (gts.empty() || preds.empty()) throw std::invalid_argument("--gt and --pred are required");
     if (gts.size() != preds.size())
       throw std::invalid_argument("mismatched lengths: " + std::to_string(gts.size()) + " --gt files but " +
                                   std::to_string(preds.size()) + " --pred files");
-    std::vector<std::string> labels = SplitList(FLAGS_seq);
+    std::vector<std::string> labels = cli::SplitList(FLAGS_seq);
     if (labels.empty())
       for (const auto& g : gts) labels.push_back(fs::path(g).stem().string());
     if (labels.size() != gts.size())

@@ -45,14 +45,7 @@ DECLARE_int32(width);
 
 namespace {
 
-std::vector<std::string> SplitList(const std::string& s) {
-  std::vector<std::string> out;
-  std::stringstream in(s);
-  std::string item;
-  while (std::getline(in, item, ','))
-    if (!item.empty()) out.push_back(item);
-  return out;
-}
+using rdvo::cli::SplitList;
 
 std::vector<int> ParseCameras(const std::string& s, bool raw) {
   if (s == "both") return raw ? std::vector<int>{2, 3} : std::vector<int>{2, 3};

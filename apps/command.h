@@ -26,6 +26,9 @@ const std::vector<Command>& Commands();
 bool RegisterSharedFlag(const char* name, const char* users);
 bool IsSharedFlagUsedBy(const std::string& name, const std::string& command);
 
+// Splits a flag value such as "a,b,,c" at `sep`, dropping empty items.
+std::vector<std::string> SplitList(const std::string& s, char sep = ',');
+
 // Used by subcommands that later issues fill in.
 int NotImplemented(const std::string& name);
 

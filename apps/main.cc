@@ -66,6 +66,20 @@ std::map<std::string, std::string>& SharedFlags() {
 
 }  // namespace
 
+std::vector<std::string> SplitList(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::string item;
+  for (char c : s + sep) {
+    if (c != sep) {
+      item.push_back(c);
+    } else if (!item.empty()) {
+      out.push_back(item);
+      item.clear();
+    }
+  }
+  return out;
+}
+
 bool RegisterSharedFlag(const char* name, const char* users) {
   SharedFlags()[name] = std::string(",") + users + ",";
   return true;

@@ -247,7 +247,7 @@ cv::Mat ReadDepthFile(const std::string& path) {
   return depth;
 }
 
-void WriteDepthPng(const std::string& path, const cv::Mat& depth) {
+void WriteDepthPng(const std::string& path, const cv::Mat& depth, files::Durability durability) {
   if (depth.empty() || depth.type() != CV_32FC1)
     throw std::invalid_argument(path + ": WriteDepthPng needs a non-empty CV_32FC1 depth map");
   cv::Mat out(depth.size(), CV_16U);
@@ -260,15 +260,13 @@ void WriteDepthPng(const std::string& path, const cv::Mat& depth) {
     }
   }
   // The temp name keeps the .png extension so that imwrite picks the encoder.
-  const fs::path target(path);
-  const fs::path tmp = target.parent_path() / (".tmp." + std::to_string(::getpid()) + "." + target.filename().string());
-  if (!cv::imwrite(tmp.string(), out)) throw std::runtime_error(path + ": cannot write PNG");
-  std::error_code ec;
-  fs::rename(tmp, target, ec);
-  if (ec) {
+  const std::string tmp = files::TempPathFor(path, /*keep_extension=*/true);
+  if (!cv::imwrite(tmp, out)) {
+    std::error_code ec;
     fs::remove(tmp, ec);
-    throw std::runtime_error(path + ": rename from temp file failed");
+    throw std::runtime_error(path + ": cannot write PNG");
   }
+  files::CommitFile(tmp, path, durability);
 }
 
 std::vector<DepthFilePair> MatchDepthFiles(const std::string& pred_dir, const std::string& gt_dir) {

@@ -13,6 +13,8 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include "common/atomic_file.h"
+
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -70,8 +72,9 @@ DepthSummary Summarize(std::vector<DepthImageResult> images, bool median_scaling
 // Throws naming the file when missing, unreadable, of another type or containing NaN/Inf.
 cv::Mat ReadDepthFile(const std::string& path);
 // Writes CV_32F metres as uint16 PNG (round(Z * 256), clamped to [0, 65535]; non-finite or <= 0 -> 0),
-// atomically.
-void WriteDepthPng(const std::string& path, const cv::Mat& depth);
+// atomically (common/atomic_file.h).
+void WriteDepthPng(const std::string& path, const cv::Mat& depth,
+                   files::Durability durability = files::Durability::kSync);
 
 struct DepthFilePair {
   std::string name;  // shared file stem

@@ -15,6 +15,7 @@
 #include <unistd.h>
 #include <stdexcept>
 
+#include "common/atomic_file.h"
 #include "eval/depth_metrics.h"
 #include "eval/npy.h"
 #include "geometry/pose_io.h"
@@ -160,16 +161,6 @@ Eigen::Matrix4d PoseVecToEigen(const torch::Tensor& pose_vec, geometry::Rotation
   return out;
 }
 
-void WriteTextAtomic(const fs::path& path, const std::string& text) {
-  const fs::path tmp = path.string() + ".tmp." + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp);
-    out << text;
-    if (!out) throw std::runtime_error(path.string() + ": cannot write");
-  }
-  fs::rename(tmp, path);
-}
-
 cv::Mat Preview(const cv::Mat& inv_depth) {
   std::vector<float> v(inv_depth.begin<float>(), inv_depth.end<float>());
   std::nth_element(v.begin(), v.begin() + v.size() * 95 / 100, v.end());
@@ -303,13 +294,20 @@ InferSummary RunInference(const InferOptions& options) {
     std::memcpy(inv.data, xi.data_ptr<float>(), sizeof(float) * cfg.height * cfg.width);
     cv::Mat depth;
     cv::divide(1.0, inv, depth, CV_32F);
-    WriteDepthPng((out / "depth" / (frame.name + ".png")).string(), depth);
-    if (options.write_npy) WriteNpyImage((out / "npy" / (frame.name + ".npy")).string(), depth);
+    // Per-frame outputs are renamed into place but not fsync'd (a rerun regenerates them; a sync per
+    // frame would cost more than the network on a slow disk). The trajectory and infer.json are synced.
+    constexpr auto kPerFrame = files::Durability::kNoSync;
+    WriteDepthPng((out / "depth" / (frame.name + ".png")).string(), depth, kPerFrame);
+    if (options.write_npy) WriteNpyImage((out / "npy" / (frame.name + ".npy")).string(), depth, kPerFrame);
     if (options.write_preview) {
-      const fs::path p = out / "preview" / (frame.name + ".png");
-      const fs::path tmp = out / "preview" / (".tmp." + frame.name + ".png");
-      if (!cv::imwrite(tmp.string(), Preview(inv))) throw std::runtime_error(p.string() + ": cannot write preview");
-      fs::rename(tmp, p);
+      const std::string p = (out / "preview" / (frame.name + ".png")).string();
+      const std::string tmp = files::TempPathFor(p, /*keep_extension=*/true);
+      if (!cv::imwrite(tmp, Preview(inv))) {
+        std::error_code ec;
+        fs::remove(tmp, ec);
+        throw std::runtime_error(p + ": cannot write preview");
+      }
+      files::CommitFile(tmp, p, kPerFrame);
     }
     summary.names.push_back(frame.name);
     summary.T_world_cam.push_back(r.T_world_cam);
@@ -332,7 +330,7 @@ InferSummary RunInference(const InferOptions& options) {
     ss.precision(17);
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) ss << K(r, c) << (r == 2 && c == 2 ? "\n" : " ");
-    WriteTextAtomic(out / "calib.txt", ss.str());
+    files::WriteFileAtomic((out / "calib.txt").string(), ss.str());
     info["K"] = {K(0, 0), K(1, 1), K(0, 2), K(1, 2)};
   }
   info["model"] = cfg.ToJson();
@@ -343,7 +341,7 @@ InferSummary RunInference(const InferOptions& options) {
   info["timestamps_from_source"] = all_timestamps;
   info["frames_per_second"] = summary.frames_per_second;
   info["source_size"] = {src_size->width, src_size->height};
-  WriteTextAtomic(out / "infer.json", info.dump(2) + "\n");
+  files::WriteFileAtomic((out / "infer.json").string(), info.dump(2) + "\n");
   return summary;
 }
 

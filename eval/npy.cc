@@ -117,7 +117,7 @@ NpyArray ReadNpy(const std::string& path) {
   return a;
 }
 
-void WriteNpy(const std::string& path, const NpyArray& array) {
+void WriteNpy(const std::string& path, const NpyArray& array, files::Durability durability) {
   const size_t expected = static_cast<size_t>(array.numel()) * DtypeSize(array.dtype, path);
   if (array.data.size() != expected)
     throw std::invalid_argument(path + ": npy data has " + std::to_string(array.data.size()) + " bytes, shape needs " +
@@ -132,30 +132,16 @@ void WriteNpy(const std::string& path, const NpyArray& array) {
   header.push_back('\n');
   if (header.size() > 65535) throw std::invalid_argument(path + ": npy header too long");
 
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error(tmp + ": cannot open for writing");
-    out.write(kMagic, 6);
-    const char version[2] = {1, 0};
-    out.write(version, 2);
-    const unsigned char len[2] = {static_cast<unsigned char>(header.size() & 0xff),
-                                  static_cast<unsigned char>(header.size() >> 8)};
-    out.write(reinterpret_cast<const char*>(len), 2);
-    out.write(header.data(), static_cast<std::streamsize>(header.size()));
-    out.write(array.data.data(), static_cast<std::streamsize>(array.data.size()));
-    if (!out) {
-      std::error_code ec;
-      std::filesystem::remove(tmp, ec);
-      throw std::runtime_error(tmp + ": write failed");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::filesystem::remove(tmp, ec);
-    throw std::runtime_error(path + ": rename from temp file failed: " + ec.message());
-  }
+  files::AtomicFile out(path, durability);
+  out.Write(kMagic, 6);
+  const char version[2] = {1, 0};
+  out.Write(version, 2);
+  const unsigned char len[2] = {static_cast<unsigned char>(header.size() & 0xff),
+                                static_cast<unsigned char>(header.size() >> 8)};
+  out.Write(len, 2);
+  out.Write(header.data(), header.size());
+  out.Write(array.data.data(), array.data.size());
+  out.Commit();
 }
 
 cv::Mat ReadNpyImage(const std::string& path) {
@@ -182,7 +168,7 @@ cv::Mat ReadNpyImage(const std::string& path) {
   return out;
 }
 
-void WriteNpyImage(const std::string& path, const cv::Mat& image) {
+void WriteNpyImage(const std::string& path, const cv::Mat& image, files::Durability durability) {
   if (image.type() != CV_32FC1 || image.empty())
     throw std::invalid_argument(path + ": WriteNpyImage needs a non-empty CV_32FC1 image");
   NpyArray a;
@@ -192,7 +178,7 @@ void WriteNpyImage(const std::string& path, const cv::Mat& image) {
   for (int r = 0; r < image.rows; ++r)
     std::memcpy(a.data.data() + static_cast<size_t>(r) * image.cols * sizeof(float), image.ptr<float>(r),
                 image.cols * sizeof(float));
-  WriteNpy(path, a);
+  WriteNpy(path, a, durability);
 }
 
 }  // namespace rdvo::eval

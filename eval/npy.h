@@ -4,6 +4,8 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include "common/atomic_file.h"
+
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -24,13 +26,15 @@ struct NpyArray {
 // Throws std::runtime_error naming the file on any malformed header, unsupported dtype, Fortran order
 // or truncated data.
 NpyArray ReadNpy(const std::string& path);
-// Writes atomically (temp file + rename). data.size() must equal prod(shape) * item size of dtype.
-void WriteNpy(const std::string& path, const NpyArray& array);
+// Writes atomically (common/atomic_file.h). data.size() must equal prod(shape) * item size of dtype.
+void WriteNpy(const std::string& path, const NpyArray& array,
+              files::Durability durability = files::Durability::kSync);
 
 // A 2-D depth map [H, W] (also [1, H, W], [H, W, 1]) of float32/float64/uint16 -> CV_32F.
 // uint16 arrays are taken as raw values (no /256 scaling).
 cv::Mat ReadNpyImage(const std::string& path);
 // CV_32F single-channel -> float32 [H, W].
-void WriteNpyImage(const std::string& path, const cv::Mat& image);
+void WriteNpyImage(const std::string& path, const cv::Mat& image,
+                   files::Durability durability = files::Durability::kSync);
 
 }  // namespace rdvo::eval

@@ -1,5 +1,7 @@
 #include "eval/plot.h"
 
+#include "common/atomic_file.h"
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <unistd.h>
@@ -40,14 +42,6 @@ std::string Escape(const std::string& s) {
   return o;
 }
 
-void Rename(const fs::path& tmp, const fs::path& target) {
-  std::error_code ec;
-  fs::rename(tmp, target, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    throw std::runtime_error(target.string() + ": rename from temp file failed");
-  }
-}
 
 }  // namespace
 
@@ -135,9 +129,13 @@ void WriteLinePlot(const std::string& path_stem, const std::vector<PlotSeries>& 
     legend_y += 18;
   }
   const fs::path png = path_stem + ".png", svg = path_stem + ".svg";
-  const fs::path png_tmp = png.parent_path() / (".tmp." + std::to_string(::getpid()) + "." + png.filename().string());
-  if (!cv::imwrite(png_tmp.string(), img)) throw std::runtime_error(png.string() + ": cannot write PNG");
-  Rename(png_tmp, png);
+  const std::string png_tmp = files::TempPathFor(png.string(), /*keep_extension=*/true);
+  if (!cv::imwrite(png_tmp, img)) {
+    std::error_code ec;
+    fs::remove(png_tmp, ec);
+    throw std::runtime_error(png.string() + ": cannot write PNG");
+  }
+  files::CommitFile(png_tmp, png.string());
 
   // SVG.
   std::string s;
@@ -194,13 +192,7 @@ void WriteLinePlot(const std::string& path_stem, const std::vector<PlotSeries>& 
     ly += 18;
   }
   s += "</svg>\n";
-  const fs::path svg_tmp = svg.parent_path() / (".tmp." + std::to_string(::getpid()) + "." + svg.filename().string());
-  {
-    std::ofstream out(svg_tmp);
-    out << s;
-    if (!out) throw std::runtime_error(svg.string() + ": cannot write SVG");
-  }
-  Rename(svg_tmp, svg);
+  files::WriteFileAtomic(svg.string(), s);
 }
 
 }  // namespace rdvo::eval

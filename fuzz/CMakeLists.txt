@@ -17,6 +17,7 @@ pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 set(RDVO_FUZZ_SAN -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g)
 
 add_library(rdvo_fuzz_parsers STATIC
+  ${CMAKE_SOURCE_DIR}/common/atomic_file.cc
   ${CMAKE_SOURCE_DIR}/preprocess/calib.cc
   ${CMAKE_SOURCE_DIR}/preprocess/kitti_raw.cc
   ${CMAKE_SOURCE_DIR}/preprocess/manifest.cc

@@ -1,5 +1,7 @@
 #include "geometry/pose_io.h"
 
+#include "common/atomic_file.h"
+
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 
@@ -60,32 +62,6 @@ Eigen::Matrix4d FromRowMajor12(const double* v) {
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 4; ++c) T(r, c) = v[4 * r + c];
   return T;
-}
-
-// Writes `content` to a temp file next to `path`, then renames it over `path`.
-void WriteAtomic(const std::string& path, const std::string& content) {
-  namespace fs = std::filesystem;
-  const fs::path target(path);
-  if (target.has_parent_path() && !fs::is_directory(target.parent_path()))
-    throw std::runtime_error(path + ": output folder " + target.parent_path().string() + " does not exist");
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error(tmp + ": cannot open for writing");
-    out << content;
-    out.flush();
-    if (!out) {
-      std::error_code ec;
-      fs::remove(tmp, ec);
-      throw std::runtime_error(tmp + ": write failed");
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, target, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    throw std::runtime_error(path + ": rename from temp file failed: " + ec.message());
-  }
 }
 
 void AppendNumber(std::string* s, double v) {
@@ -199,7 +175,7 @@ void WritePosesKitti(const std::string& path, const std::vector<Eigen::Matrix4d>
     AppendKittiRow(&s, T);
     s.push_back('\n');
   }
-  WriteAtomic(path, s);
+  files::WriteFileAtomic(path, s);
 }
 
 void WritePosesKittiIndexed(const std::string& path, const std::vector<Eigen::Matrix4d>& T_world_cam,
@@ -215,7 +191,7 @@ void WritePosesKittiIndexed(const std::string& path, const std::vector<Eigen::Ma
     AppendKittiRow(&s, T_world_cam[i]);
     s.push_back('\n');
   }
-  WriteAtomic(path, s);
+  files::WriteFileAtomic(path, s);
 }
 
 void WritePosesTum(const std::string& path, const std::vector<Eigen::Matrix4d>& T_world_cam,
@@ -238,7 +214,7 @@ void WritePosesTum(const std::string& path, const std::vector<Eigen::Matrix4d>& 
     }
     s.push_back('\n');
   }
-  WriteAtomic(path, s);
+  files::WriteFileAtomic(path, s);
 }
 
 }  // namespace rdvo::geometry

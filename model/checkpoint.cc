@@ -1,6 +1,6 @@
 #include "model/checkpoint.h"
 
-#include <unistd.h>
+#include "common/atomic_file.h"
 
 #include <cerrno>
 #include <cstring>
@@ -16,10 +16,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string TempName(const std::string& path) {
-  return path + ".tmp." + std::to_string(::getpid());
-}
-
 std::shared_ptr<torch::nn::Module> Wrap(const DepthNet& depth, const PoseNet& pose) {
   auto root = std::make_shared<torch::nn::Module>("RdvoModel");
   root->register_module("depth", depth);
@@ -29,51 +25,28 @@ std::shared_ptr<torch::nn::Module> Wrap(const DepthNet& depth, const PoseNet& po
 
 }  // namespace
 
-// See checkpoint.h. Writes via a temp name + rename, with every write checked. libtorch 1.13 writes
-// the zip's end record from ~PyTorchStreamWriter, so a failed write to a file (disk full) would throw
-// from a destructor and terminate the process; here the writer callback never fails towards libtorch,
-// records the first OS error and the caller throws it (naming the file and errno's cause) afterwards.
+// See checkpoint.h. libtorch 1.13 writes the zip's end record from ~PyTorchStreamWriter, so a failed
+// write (disk full) thrown through its writer callback would escape a destructor and terminate the
+// process; here the callback never fails towards libtorch: it records the first error, and the caller
+// rethrows it once save_to has returned. The AtomicFile removes its temporary on every failure path.
 void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::string& path) {
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-  FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (!f) throw std::runtime_error("cannot open " + tmp + " for writing: " + std::strerror(errno));
-  int err = 0;
+  files::AtomicFile file(path);
+  std::exception_ptr error;
   archive.save_to([&](const void* data, size_t n) -> size_t {
-    if (!err && n > 0 && std::fwrite(data, 1, n, f) != n) err = errno ? errno : EIO;
+    if (!error && n > 0) {
+      try {
+        file.Write(data, n);
+      } catch (...) {
+        error = std::current_exception();
+      }
+    }
     return n;
   });
-  if (std::fflush(f) != 0 && !err) err = errno ? errno : EIO;
-  if (std::fclose(f) != 0 && !err) err = errno ? errno : EIO;
-  std::error_code ec;
-  if (err) {
-    fs::remove(tmp, ec);
-    throw std::runtime_error("cannot write " + path + ": " + std::strerror(err));
-  }
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    fs::remove(tmp);
-    throw std::runtime_error("cannot rename " + tmp + " to " + path + ": " + ec.message());
-  }
+  if (error) std::rethrow_exception(error);
+  file.Commit();
 }
 
-void WriteFileAtomic(const std::string& path, const std::string& bytes) {
-  const std::string tmp = TempName(path);
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error("cannot open " + tmp + " for writing");
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.flush();
-    if (!out) throw std::runtime_error("write failed for " + tmp);
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    fs::remove(tmp);
-    throw std::runtime_error("cannot rename " + tmp + " to " + path + ": " + ec.message());
-  }
-}
-
-void WriteJsonAtomic(const std::string& path, const nlohmann::json& j) { WriteFileAtomic(path, j.dump(2) + "\n"); }
+void WriteJsonAtomic(const std::string& path, const nlohmann::json& j) { files::WriteFileAtomic(path, j.dump(2) + "\n"); }
 
 void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet& depth, const PoseNet& pose) {
   config.Check();

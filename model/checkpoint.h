@@ -4,7 +4,7 @@
 //   config.json - {"model": ModelConfig::ToJson(), ...}; other components may add top-level keys, which
 //                 SaveModel preserves.
 // Training adds optimizer.pt and trainer_state.json in the same directory. Every file is written to a
-// temporary name in the directory and renamed into place.
+// temporary name in the directory, fsync'd and renamed into place (common/atomic_file.h).
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -38,13 +38,12 @@ ModelConfig LoadModelConfig(const std::string& dir);
 // Throws std::runtime_error listing the differing fields, prefixed with `where`.
 void CheckConfigMatches(const ModelConfig& expected, const ModelConfig& found, const std::string& where);
 
-// Saves a torch archive to `path` (temp name + rename) with every write checked: a full disk or an
+// Saves a torch archive to `path` (files::AtomicFile: temp name, fsync, rename) with every write checked: a full disk or an
 // I/O error throws std::runtime_error naming the file and the OS cause instead of terminating the
 // process (libtorch 1.13 finishes the zip in a destructor).
 void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::string& path);
 
-// Atomic file helpers (temp file in the same directory + rename).
-void WriteFileAtomic(const std::string& path, const std::string& bytes);
+// dump(2) + "\n" through files::WriteFileAtomic (common/atomic_file.h: temp name, fsync, rename).
 void WriteJsonAtomic(const std::string& path, const nlohmann::json& j);
 
 }  // namespace rdvo::model

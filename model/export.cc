@@ -4,6 +4,7 @@
 #include <iterator>
 #include <stdexcept>
 
+#include "common/atomic_file.h"
 #include "model/checkpoint.h"
 
 namespace rdvo::model {
@@ -23,7 +24,7 @@ c10::Dict<std::string, torch::Tensor> NamedTensors(const DepthNet& depth, const 
 
 void ExportForPython(const std::string& path, const DepthNet& depth, const PoseNet& pose) {
   const std::vector<char> bytes = torch::pickle_save(c10::IValue(NamedTensors(depth, pose)));
-  WriteFileAtomic(path, std::string(bytes.begin(), bytes.end()));
+  files::WriteFileAtomic(path, std::string_view(bytes.data(), bytes.size()));
 }
 
 c10::Dict<std::string, torch::Tensor> ReadExported(const std::string& path) {

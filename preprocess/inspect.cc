@@ -1,6 +1,8 @@
 // Shard/manifest inspection (see inspect.h).
 #include "preprocess/inspect.h"
 
+#include "common/atomic_file.h"
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -184,9 +186,13 @@ std::string DumpWindow(const std::string& shard_or_manifest, int64_t window, con
       }
       fs::create_directories(out_dir);
       const std::string out = (fs::path(out_dir) / ("window_" + std::to_string(window) + ".png")).string();
-      const std::string temp = out + ".tmp.png";
-      if (!cv::imwrite(temp, strip)) throw std::runtime_error(temp + ": cannot write PNG");
-      fs::rename(temp, out);
+      const std::string temp = files::TempPathFor(out, /*keep_extension=*/true);
+      if (!cv::imwrite(temp, strip)) {
+        std::error_code ec;
+        fs::remove(temp, ec);
+        throw std::runtime_error(out + ": cannot write PNG");
+      }
+      files::CommitFile(temp, out, files::Durability::kNoSync);
       return out;
     }
   }

@@ -1,6 +1,7 @@
 // manifest.json reading, writing and merging (see manifest.h).
 #include "preprocess/manifest.h"
 
+#include "common/atomic_file.h"
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
@@ -147,27 +148,7 @@ void WriteManifest(const std::string& path, const Manifest& manifest) {
       throw std::invalid_argument(path + ": shard " + s.path + " is outside the manifest's folder");
     s.path = rel.string();
   }
-  const std::string temp = path + ".tmp." + std::to_string(getpid());
-  {
-    errno = 0;
-    std::ofstream out(temp);
-    if (!out) throw std::runtime_error(temp + ": cannot write manifest: " + std::strerror(errno ? errno : EIO));
-    // Flush before checking: a buffered write that fails only at close (disk full) must not be renamed
-    // into place as a truncated manifest.
-    if (!(out << m.ToJson().dump(2) << "\n").flush()) {
-      const int err = errno ? errno : EIO;
-      out.close();
-      std::error_code ec;
-      fs::remove(temp, ec);
-      throw std::runtime_error(temp + ": write failed: " + std::strerror(err));
-    }
-  }
-  std::error_code ec;
-  fs::rename(temp, path, ec);
-  if (ec) {
-    fs::remove(temp);
-    throw std::runtime_error(path + ": cannot rename manifest into place: " + ec.message());
-  }
+  files::WriteFileAtomic(path, m.ToJson().dump(2) + "\n");
 }
 
 Manifest MergeManifests(const std::vector<std::string>& paths) {

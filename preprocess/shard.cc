@@ -1,6 +1,7 @@
 // HDF5 shard writer and reader (C API behind small RAII handles). Layout: docs/shard_format.md.
 #include "preprocess/shard.h"
 
+#include "common/atomic_file.h"
 #include <hdf5.h>
 #include <unistd.h>
 
@@ -533,12 +534,7 @@ ShardSummary ShardWriter::Finish() {
     const hid_t id = impl_->file.release();
     CheckStatus(H5Fclose(id), file, "close");
   }
-  std::error_code ec;
-  fs::rename(impl_->temp_path, impl_->path, ec);
-  if (ec) {
-    fs::remove(impl_->temp_path);
-    throw std::runtime_error(impl_->path + ": cannot rename temporary shard into place: " + ec.message());
-  }
+  files::CommitFile(impl_->temp_path, impl_->path);  // fsync, rename, fsync the folder
   impl_->finished = true;
   impl_->summary.checksum = HexCrc(impl_->content_crc);
   impl_->summary.bytes = static_cast<int64_t>(fs::file_size(impl_->path));

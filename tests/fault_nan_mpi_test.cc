@@ -5,7 +5,6 @@
 // ranks. Both a NaN loss and a NaN input pixel (which also reaches the BN running statistics), with
 // GroupNorm (tiny) and BatchNorm.
 #include <gtest/gtest.h>
-#include <mpi.h>
 #include <torch/torch.h>
 
 #include <cstdlib>
@@ -148,19 +147,3 @@ TEST(FaultNan, OneRankNonFiniteSkipsTheStepEverywhere) {
 
 }  // namespace
 }  // namespace rdvo::train
-
-int main(int argc, char** argv) {
-  torch::set_num_threads(1);
-  rdvo::train::MpiSession session(&argc, &argv, /*force_init=*/true);
-  ::testing::InitGoogleTest(&argc, argv);
-  int rank = 0;
-  MPI_Comm_rank(MPI_COMM_WORLD, &rank);
-  if (rank != 0) {
-    auto& listeners = ::testing::UnitTest::GetInstance()->listeners();
-    delete listeners.Release(listeners.default_result_printer());
-  }
-  const int rc = RUN_ALL_TESTS();
-  int any = rc;
-  MPI_Allreduce(MPI_IN_PLACE, &any, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
-  return any;
-}

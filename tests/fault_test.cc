@@ -27,6 +27,7 @@
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
 
+#include "common/atomic_file.h"
 #include "model/checkpoint.h"
 #include "tests/test_util.h"
 #include "train/trainer.h"
@@ -304,7 +305,7 @@ TEST_F(FaultTest, CheckpointWriteInterrupted) {
   // A kill between the two renames of a same-step replacement leaves `latest` naming a missing dir and
   // the old copy as .ckpt-N.old: resume still finds a complete checkpoint.
   const fs::path out = tmp_ / "run-ckpt-latest@2";
-  model::WriteFileAtomic((out / "latest").string(), "ckpt-00000004\n");
+  files::WriteFileAtomic((out / "latest").string(), "ckpt-00000004\n");
   fs::rename(out / "ckpt-00000004", out / ".ckpt-00000004.old");
   EXPECT_EQ(train::ResolveCheckpoint(out.string()), (out / ".ckpt-00000004.old").string());
   fs::remove_all(out / ".ckpt-00000004.old");

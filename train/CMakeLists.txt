@@ -2,7 +2,7 @@
 # Targets of other folders are linked only when they exist, so the tree always configures.
 file(GLOB RDVO_TRAIN_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 list(FILTER RDVO_TRAIN_SOURCES EXCLUDE REGEX ".*_test\\.cc$")
-list(FILTER RDVO_TRAIN_SOURCES EXCLUDE REGEX ".*/(test_scene|bench_train)\\.cc$")
+list(FILTER RDVO_TRAIN_SOURCES EXCLUDE REGEX ".*/(test_scene|bench_train|mpi_gtest_main)\\.cc$")
 
 set(RDVO_TRAIN_DEPS "")
 foreach(lib rdvo_model rdvo_pipeline rdvo_geometry rdvo_eval)
@@ -48,10 +48,11 @@ endif()
 # Single-process tests.
 rdvo_add_test(train_comm_test SOURCES comm_test.cc TORCH LIBS rdvo_train LABELS train TIMEOUT 60)
 
-# MPI tests: the binary has its own main (MPI init) and is launched with mpirun -np 2.
+# MPI tests: main() from mpi_gtest_main.cc (MPI init, results from rank 0, any rank's failure fails),
+# launched with mpirun -np 2.
 function(rdvo_add_mpi_test name)
   cmake_parse_arguments(A "" "TIMEOUT;NP" "SOURCES;LIBS" ${ARGN})
-  add_executable(${name} ${A_SOURCES})
+  add_executable(${name} ${A_SOURCES} ${CMAKE_SOURCE_DIR}/train/mpi_gtest_main.cc)
   target_link_libraries(${name} PRIVATE ${A_LIBS} GTest::gtest MPI::MPI_C)
   rdvo_torch_target(${name})
   if(NOT A_NP)

@@ -1,6 +1,5 @@
 // The communicator under mpirun -np 2: broadcast, the fused allreduce average, agreed skip/stop.
 #include <gtest/gtest.h>
-#include <mpi.h>
 #include <torch/torch.h>
 
 #include <cmath>
@@ -84,21 +83,3 @@ TEST(CommMpi, AverageBuffers) {
 
 }  // namespace
 }  // namespace rdvo::train
-
-int main(int argc, char** argv) {
-  torch::set_num_threads(1);
-  rdvo::train::MpiSession session(&argc, &argv, /*force_init=*/true);
-  ::testing::InitGoogleTest(&argc, argv);
-  // Only rank 0 prints results; every rank runs every test (they are collective).
-  int rank = 0;
-  MPI_Comm_rank(MPI_COMM_WORLD, &rank);
-  if (rank != 0) {
-    auto& listeners = ::testing::UnitTest::GetInstance()->listeners();
-    delete listeners.Release(listeners.default_result_printer());
-  }
-  const int rc = RUN_ALL_TESTS();
-  // A failure on any rank fails the job.
-  int any = rc;
-  MPI_Allreduce(MPI_IN_PLACE, &any, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
-  return any;
-}

@@ -19,6 +19,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "common/atomic_file.h"
 #include "common/fault_hooks.h"
 #include "geometry/se3.h"
 #include "model/checkpoint.h"
@@ -589,14 +590,7 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
                {"multi_view", log.epoch >= options_.consecutive_epochs}};
   for (const auto& [k, v] : log.terms) line["loss"][k] = v;
   last_metrics_ = line;
-  {
-    const std::string path = (fs::path(out_dir_) / "metrics.jsonl").string();
-    errno = 0;
-    std::ofstream out(path, std::ios::app);
-    if (!out) throw std::runtime_error(path + ": cannot open for appending: " + std::strerror(errno ? errno : EIO));
-    if (!(out << line.dump() << "\n").flush())
-      throw std::runtime_error(path + ": write failed: " + std::strerror(errno ? errno : EIO));
-  }
+  files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), line.dump());
   if (options_.quiet || options_.log_every == 0 || log.step % options_.log_every != 0) return;
   const int64_t total_steps = options_.max_steps > 0 ? std::min<int64_t>(options_.max_steps, options_.epochs * steps_per_epoch_)
                                                      : options_.epochs * steps_per_epoch_;
@@ -679,9 +673,11 @@ std::string Trainer::SaveCheckpoint() {
         fs::remove_all(old, ec);
         fs::rename(final_dir, old);
       }
-      fs::rename(tmp, final_dir);
+      // Every file inside was fsync'd when written; this syncs the dir's entries, renames it and syncs
+      // out_dir, so `latest` can never name a checkpoint that a power loss would take back.
+      files::CommitDirectory(tmp.string(), final_dir.string());
       fault::PausePoint("ckpt-latest");  // test hook: the new dir is complete, `latest` is not updated yet
-      model::WriteFileAtomic((fs::path(out_dir_) / "latest").string(), std::string(name) + "\n");
+      files::WriteFileAtomic((fs::path(out_dir_) / "latest").string(), std::string(name) + "\n");
       if (replacing) fs::remove_all(old, ec);
     } catch (const std::exception& e) {
       fs::remove_all(tmp, ec);
@@ -712,7 +708,7 @@ Trainer::Summary Trainer::Run() {
       if (comm_.is_root()) {
         const auto m = Evaluate(depth_, pose_, *val_, options_.loss, model_config_.rotation);
         json line = {{"step", global_step_}, {"val", m}};
-        std::ofstream((fs::path(out_dir_) / "metrics.jsonl").string(), std::ios::app) << line.dump() << "\n";
+        files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), line.dump());
         if (!options_.quiet) {
           std::printf("validation at step %ld:", static_cast<long>(global_step_));
           for (const auto& [k, v] : m) std::printf(" %s=%.4g", k.c_str(), v);

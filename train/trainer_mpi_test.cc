@@ -3,7 +3,6 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
-#include <mpi.h>
 #include <torch/torch.h>
 
 #include "model/config.h"
@@ -104,19 +103,3 @@ TEST(TrainerMpi, ParametersAndBuffersBitIdenticalAfterSteps) {
 
 }  // namespace
 }  // namespace rdvo::train
-
-int main(int argc, char** argv) {
-  torch::set_num_threads(1);
-  rdvo::train::MpiSession session(&argc, &argv, /*force_init=*/true);
-  ::testing::InitGoogleTest(&argc, argv);
-  int rank = 0;
-  MPI_Comm_rank(MPI_COMM_WORLD, &rank);
-  if (rank != 0) {
-    auto& listeners = ::testing::UnitTest::GetInstance()->listeners();
-    delete listeners.Release(listeners.default_result_printer());
-  }
-  const int rc = RUN_ALL_TESTS();
-  int any = rc;
-  MPI_Allreduce(MPI_IN_PLACE, &any, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
-  return any;
-}
