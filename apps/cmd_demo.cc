@@ -153,7 +153,7 @@ void WriteReport(const fs::path& out, const DemoRunner& runner, const std::strin
     }
     r << "\nLogs of every stage: [logs/](logs/)\n";
   }
-  files::WriteFileAtomic((out / "report.md").string(), r.str());
+  rdvo::files::WriteFileAtomic((out / "report.md").string(), r.str());
 }
 
 int Run(int argc, char** argv) {

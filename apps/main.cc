@@ -33,10 +33,6 @@ void PrintTopLevelHelp() {
   std::printf("\ncommon flags: --v=N (glog verbosity), --threads=N, --logtostderr\n");
 }
 
-bool EndsWith(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
-}
-
 std::string Basename(const std::string& path) {
   const auto pos = path.find_last_of('/');
   return pos == std::string::npos ? path : path.substr(pos + 1);

@@ -229,7 +229,9 @@ TEST_F(EvalCli, EvalOdomMatchesTheLibraryAndRejectsBadInputs) {
                                                                           {"rpe_trans_m", ref.rpe_trans_m},
                                                                           {"rpe_rot_deg", ref.rpe_rot_deg}})
       EXPECT_NEAR(s[key].get<double>(), v, 1e-12 * (1 + std::abs(v))) << align << " " << key;
-    if (align == "none") EXPECT_GT(ref.t_err_percent, 10.0);
+    if (align == "none") {
+      EXPECT_GT(ref.t_err_percent, 10.0);
+    }
   }
   // Bad inputs.
   const fs::path short_path = tmp_ / "short.txt";

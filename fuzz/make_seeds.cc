@@ -70,15 +70,8 @@ int main(int argc, char** argv) {
     manifest.shard_format_version = kShardFormatVersion;
     manifest.rdvo_version = "fuzz-seed";
     manifest.config = wo.config;
-    ManifestShard ms;
+    ManifestShard ms = ManifestEntryFor(s);
     ms.path = fs::absolute(s.path).string();
-    ms.drives = s.drives;
-    ms.drive_frames = s.drive_frames;
-    ms.drive_windows = s.drive_windows;
-    ms.frames = s.frames;
-    ms.windows = s.windows;
-    ms.checksum = s.checksum;
-    ms.bytes = s.bytes;
     manifest.shards.push_back(ms);
     WriteManifest((fs::absolute(out) / "manifest.json").string(), manifest);
     std::printf("seeds: %s (%lld bytes), %s\n", s.path.c_str(), static_cast<long long>(s.bytes),

@@ -74,16 +74,7 @@ void WriteDataset(const fs::path& dir, const std::vector<std::vector<const Rende
     preprocess::ShardWriter writer(path, preprocess::ShardWriterOptions());
     for (const RenderedDrive* d : shards[s]) writer.AddDrive(d->meta, d->images, d->depths);
     const preprocess::ShardSummary summary = writer.Finish();
-    preprocess::ManifestShard entry;
-    entry.path = summary.path;
-    entry.drives = summary.drives;
-    entry.drive_frames = summary.drive_frames;
-    entry.drive_windows = summary.drive_windows;
-    entry.frames = summary.frames;
-    entry.windows = summary.windows;
-    entry.checksum = summary.checksum;
-    entry.bytes = summary.bytes;
-    manifest.shards.push_back(entry);
+    manifest.shards.push_back(preprocess::ManifestEntryFor(summary));
   }
   manifest.shard_format_version = preprocess::kShardFormatVersion;
   preprocess::WriteManifest((dir / "manifest.json").string(), manifest);
@@ -190,7 +181,9 @@ TEST_F(ShardDatasetTest, BatchesAreDeterministicResumableAndPrefetched) {
   for (int64_t r = 0; r < 2; ++r) {
     const bool from_a = first.indices[static_cast<size_t>(r)] < 6;
     EXPECT_EQ(first.has_depth[r].item<bool>(), from_a);
-    if (!from_a) EXPECT_EQ(first.depth[r].abs().max().item<double>(), 0.0);
+    if (!from_a) {
+      EXPECT_EQ(first.depth[r].abs().max().item<double>(), 0.0);
+    }
   }
   EXPECT_EQ(first.indices, sampler.BatchIndices(0, 2));
 
@@ -226,11 +219,15 @@ TEST_F(ShardDatasetTest, BatchesAreDeterministicResumableAndPrefetched) {
       const WindowSample w = dataset.Get(batch.indices[static_cast<size_t>(r)]);
       if (torch::equal(batch.T_world_cam[r], w.T_world_cam)) {
         ++kept;
-        if (w.has_depth) EXPECT_TRUE(torch::equal(batch.depth[r], w.depth));
+        if (w.has_depth) {
+          EXPECT_TRUE(torch::equal(batch.depth[r], w.depth));
+        }
       } else {
         ++flipped;
         EXPECT_TRUE(torch::equal(batch.T_world_cam[r], FlipPoses(w.T_world_cam)));
-        if (w.has_depth) EXPECT_TRUE(torch::equal(batch.depth[r], w.depth.flip({-1})));
+        if (w.has_depth) {
+          EXPECT_TRUE(torch::equal(batch.depth[r], w.depth.flip({-1})));
+        }
       }
     }
   }

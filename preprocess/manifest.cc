@@ -138,6 +138,19 @@ Manifest ReadManifest(const std::string& path_or_dir) {
   return m;
 }
 
+ManifestShard ManifestEntryFor(const ShardSummary& summary) {
+  ManifestShard entry;
+  entry.path = summary.path;
+  entry.drives = summary.drives;
+  entry.drive_frames = summary.drive_frames;
+  entry.drive_windows = summary.drive_windows;
+  entry.frames = summary.frames;
+  entry.windows = summary.windows;
+  entry.checksum = summary.checksum;
+  entry.bytes = summary.bytes;
+  return entry;
+}
+
 void WriteManifest(const std::string& path, const Manifest& manifest) {
   Manifest m = manifest;
   m.root = fs::absolute(fs::path(path)).parent_path().lexically_normal().string();

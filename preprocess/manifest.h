@@ -21,6 +21,10 @@ struct ManifestShard {
   int64_t bytes = 0;
 };
 
+struct ShardSummary;  // preprocess/shard.h
+// The manifest entry of a finished shard (path as ShardWriter::Finish returned it).
+ManifestShard ManifestEntryFor(const ShardSummary& summary);
+
 struct Manifest {
   std::string root;  // absolute folder of the manifest
   int format_version = kManifestFormatVersion;

@@ -347,16 +347,7 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
       progress();
     }
     const ShardSummary summary = writer.Finish();
-    ManifestShard ms;
-    ms.path = summary.path;
-    ms.drives = summary.drives;
-    ms.drive_frames = summary.drive_frames;
-    ms.drive_windows = summary.drive_windows;
-    ms.frames = summary.frames;
-    ms.windows = summary.windows;
-    ms.checksum = summary.checksum;
-    ms.bytes = summary.bytes;
-    manifest.shards.push_back(ms);
+    manifest.shards.push_back(ManifestEntryFor(summary));
     ++result.shards_written;
   }
   result.source_frames = done_frames;
