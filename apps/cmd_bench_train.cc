@@ -342,6 +342,19 @@ TrainTiming TimeTrainStep(const model::ModelConfig& c, const train::TrainOptions
   return r;
 }
 
+// The configs (--config, default small,paper) and the training options of the train-step benchmarks;
+// prints the error and returns false on a bad flag.
+bool LoadBenchSetup(const char* what, std::vector<model::ModelConfig>* configs, train::TrainOptions* o) {
+  try {
+    *configs = Configs("small,paper");
+    *o = BenchTrainOptions();
+    return true;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s: %s\n", what, e.what());
+    return false;
+  }
+}
+
 }  // namespace
 
 int BenchTrain(int argc, char** argv) {
@@ -352,13 +365,7 @@ int BenchTrain(int argc, char** argv) {
   }
   std::vector<model::ModelConfig> configs;
   train::TrainOptions o;
-  try {
-    configs = Configs("small,paper");
-    o = BenchTrainOptions();
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "rdvo bench train: %s\n", e.what());
-    return 1;
-  }
+  if (!LoadBenchSetup("rdvo bench train", &configs, &o)) return 1;
   const int threads = ApplyThreads();
   std::printf("rdvo bench train: threads %d, window T=%d, batch 1 (fw + bw = 2 sequences), loss preset %s (%s, "
               "multi-view), Adam; iters %d (+%d warmup)\n",
@@ -535,13 +542,7 @@ int BenchGemm(int argc, char** argv) {
   // Convolution rate of the training step (fwd + bwd) of each config.
   std::vector<model::ModelConfig> configs;
   train::TrainOptions o;
-  try {
-    configs = Configs("small,paper");
-    o = BenchTrainOptions();
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "rdvo bench gemm: %s\n", e.what());
-    return 1;
-  }
+  if (!LoadBenchSetup("rdvo bench gemm", &configs, &o)) return 1;
   const int frames = FLAGS_frames == 0 ? 3 : FLAGS_frames;
   std::printf("\n%-7s %-8s %10s %9s %10s %9s %8s %10s %8s\n", "config", "HxW", "conv GFLOP", "step ms", "GF/s step",
               "% peak", "conv ms", "GF/s conv", "% peak");

@@ -6,8 +6,11 @@
 #include <unistd.h>
 
 #include <csignal>
+#include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -17,6 +20,21 @@ namespace rdvo::files {
 namespace {
 
 namespace fs = std::filesystem;
+
+// Child mode of SyncsTheFileBeforeTheRenameAndTheFolderAfter: this binary re-executed under strace
+// writes one file and exits before GoogleTest starts.
+[[maybe_unused]] const bool kChildMode = [] {
+  const char* target = std::getenv("RDVO_ATOMIC_FILE_CHILD");
+  if (target == nullptr) return false;
+  const bool sync = std::getenv("RDVO_ATOMIC_FILE_NOSYNC") == nullptr;
+  try {
+    WriteFileAtomic(target, "durable\n", sync ? Durability::kSync : Durability::kNoSync);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s\n", e.what());
+    std::_Exit(1);
+  }
+  std::_Exit(0);
+}();
 
 class AtomicFileTest : public ::testing::Test {
  protected:
@@ -157,6 +175,62 @@ TEST_F(AtomicFileTest, CommitDirectoryMovesAWholeTree) {
   EXPECT_EQ(Read(Path("ckpt/model.pt")), "weights");
   EXPECT_FALSE(fs::exists(Path(".ckpt.tmp")));
   EXPECT_THROW(SyncDirectory(Path("absent")), std::runtime_error);
+}
+
+// The durability order seen from outside the process (strace): the temp file is fsync'd before the
+// rename and the folder after it; kNoSync renames without any fsync.
+TEST_F(AtomicFileTest, SyncsTheFileBeforeTheRenameAndTheFolderAfter) {
+  if (std::system("strace -V >/dev/null 2>&1") != 0) GTEST_SKIP() << "strace is not installed (scripts/setup.sh installs it)";
+  const std::string self = fs::read_symlink("/proc/self/exe").string();
+  for (const bool sync : {true, false}) {
+    SCOPED_TRACE(sync ? "kSync" : "kNoSync");
+    const std::string target = Path(sync ? "synced.txt" : "unsynced.txt");
+    const std::string log = Path(sync ? "strace_sync.log" : "strace_nosync.log");
+    const std::string cmd = "RDVO_ATOMIC_FILE_CHILD='" + target + "'" + (sync ? "" : " RDVO_ATOMIC_FILE_NOSYNC=1") +
+                            " strace -qq -e trace=openat,fsync,rename,close -o '" + log + "' '" + self + "' 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+    EXPECT_EQ(Read(target), "durable\n");
+    std::vector<std::string> lines;
+    {
+      std::ifstream in(log);
+      for (std::string l; std::getline(in, l);) lines.push_back(l);
+    }
+    const std::regex open_tmp("openat\\(AT_FDCWD, \"" + target + "\\.tmp\\.[0-9]+\", O_WRONLY.* = ([0-9]+)$");
+    const std::regex open_dir("openat\\(AT_FDCWD, \"" + dir_.string() + "\", O_RDONLY.* = ([0-9]+)$");
+    const std::regex rename("rename\\(\"" + target + "\\.tmp\\.[0-9]+\", \"" + target + "\"\\) = 0$");
+    int at_open = -1, at_fsync_file = -1, at_rename = -1, at_open_dir = -1, at_fsync_dir = -1, fsyncs = 0;
+    std::string file_fd, dir_fd;
+    for (int i = 0; i < static_cast<int>(lines.size()); ++i) {
+      std::smatch m;
+      const std::string& l = lines[static_cast<size_t>(i)];
+      if (l.rfind("fsync(", 0) == 0) ++fsyncs;
+      if (at_open < 0 && std::regex_search(l, m, open_tmp)) {
+        at_open = i;
+        file_fd = m[1];
+      } else if (at_open >= 0 && at_fsync_file < 0 && l.rfind("fsync(" + file_fd + ")", 0) == 0) {
+        at_fsync_file = i;
+      } else if (at_rename < 0 && std::regex_search(l, rename)) {
+        at_rename = i;
+      } else if (at_rename >= 0 && at_open_dir < 0 && std::regex_search(l, m, open_dir)) {
+        at_open_dir = i;
+        dir_fd = m[1];
+      } else if (at_open_dir >= 0 && at_fsync_dir < 0 && l.rfind("fsync(" + dir_fd + ")", 0) == 0) {
+        at_fsync_dir = i;
+      }
+    }
+    std::string trace;
+    for (const auto& l : lines) trace += l + "\n";
+    ASSERT_GE(at_open, 0) << trace;
+    ASSERT_GT(at_rename, at_open) << trace;
+    if (sync) {
+      EXPECT_GT(at_fsync_file, at_open) << trace;
+      EXPECT_LT(at_fsync_file, at_rename) << trace;
+      EXPECT_GT(at_fsync_dir, at_open_dir) << trace;
+      EXPECT_GT(at_open_dir, at_rename) << trace;
+    } else {
+      EXPECT_EQ(fsyncs, 0) << trace;
+    }
+  }
 }
 
 TEST_F(AtomicFileTest, AppendLineAddsWholeLinesOnly) {

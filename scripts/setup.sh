@@ -19,6 +19,7 @@ pkgs=(
   libzip-dev
   libopenblas0-openmp
   python3-torch python3-numpy
+  strace
   slurm-wlm munge
 )
 
