@@ -88,6 +88,14 @@ function(rdvo_torch_target tgt)
   endif()
 endfunction()
 
+# Test timeouts are scaled by RDVO_TEST_TIMEOUT_SCALE (scripts/sanitize.sh sets 4: ASan + UBSan at -O1
+# run the slow tests 3-4x longer). rdvo_scaled_timeout(<var> <seconds>) sets <var> to the scaled value.
+set(RDVO_TEST_TIMEOUT_SCALE 1 CACHE STRING "Factor applied to every test's TIMEOUT")
+function(rdvo_scaled_timeout var seconds)
+  math(EXPR scaled "${seconds} * ${RDVO_TEST_TIMEOUT_SCALE}")
+  set(${var} ${scaled} PARENT_SCOPE)
+endfunction()
+
 # rdvo_add_test(<name> SOURCES ... LIBS ... [LABELS ...] [TIMEOUT s])
 include(CTest)
 function(rdvo_add_test name)
@@ -102,6 +110,7 @@ function(rdvo_add_test name)
   if(NOT A_TIMEOUT)
     set(A_TIMEOUT 600)
   endif()
+  rdvo_scaled_timeout(A_TIMEOUT ${A_TIMEOUT})
   add_test(NAME ${name} COMMAND ${name})
   set_tests_properties(${name} PROPERTIES TIMEOUT ${A_TIMEOUT}
     ENVIRONMENT "RDVO_SOURCE_DIR=${CMAKE_SOURCE_DIR};RDVO_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1")

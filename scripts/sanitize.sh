@@ -22,10 +22,9 @@ if [ "${1:-}" = "--quick" ]; then
 fi
 QUICK_TESTS='^(common_.*|geometry_.*|pipeline_.*|preprocess_(kitti_raw|shard|preprocess)_test|eval_(npy|depth_metrics|odom_metrics)_test)$'
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
-if [ ! -f "$BUILD/build.ninja" ]; then
-  cmake -S "$SRC" -B "$BUILD" -G Ninja -DRDVO_SANITIZE=ON -DCMAKE_BUILD_TYPE=ASan \
-    -DCMAKE_CXX_FLAGS_ASAN="-O1 -g1 -DNDEBUG" -DCMAKE_C_FLAGS_ASAN="-O1 -g1 -DNDEBUG" >/dev/null
-fi
+# (Re-)configure every time: a few seconds, and an existing tree picks up these settings.
+cmake -S "$SRC" -B "$BUILD" -G Ninja -DRDVO_SANITIZE=ON -DCMAKE_BUILD_TYPE=ASan -DRDVO_TEST_TIMEOUT_SCALE=4 \
+  -DCMAKE_CXX_FLAGS_ASAN="-O1 -g1 -DNDEBUG" -DCMAKE_C_FLAGS_ASAN="-O1 -g1 -DNDEBUG" >/dev/null
 start=$(date +%s)
 if [ $QUICK = 1 ]; then
   SELECT=(-R "$QUICK_TESTS")

@@ -14,7 +14,8 @@ if(TARGET rdvo_train_testing)
   foreach(case KillOneRank HungRankWatchdog SigtermToMpirun CheckpointWriteInterrupted UnwritableOutput
           DiskFullPreprocess DiskFullCheckpoint PreprocessKilledMidShard)
     add_test(NAME fault_${case} COMMAND fault_test --gtest_filter=FaultTest.${case})
-    set_tests_properties(fault_${case} PROPERTIES LABELS fault TIMEOUT 180 RUN_SERIAL ON
+    rdvo_scaled_timeout(fault_timeout 180)
+    set_tests_properties(fault_${case} PROPERTIES LABELS fault TIMEOUT ${fault_timeout} RUN_SERIAL ON
       ENVIRONMENT "RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
   endforeach()
   # NaN/Inf in one rank's loss or input (RDVO_TEST_NAN_AT_STEP): in-process trainer under mpirun -np 2.

@@ -4,7 +4,8 @@
 //    seconds (mpirun's own abort); the last checkpoint loads; --resume ends bit-identical to a straight run.
 //  * HungRankWatchdog: a rank that stops (alive, never reaching the allreduce) ends the job after
 //    --collective-timeout.
-//  * SigtermToMpirun: SIGTERM to mpirun -> agreed checkpoint, ranks exit 0; resume is exact.
+//  * SigtermToMpirun: SIGTERM to mpirun (with OMPI_MCA_odls_base_sigkill_timeout=10) -> agreed checkpoint,
+//    ranks exit 0; resume is exact.
 //  * CheckpointWriteInterrupted: kill -9 inside SaveCheckpoint (before the rename / before `latest`):
 //    `latest` names a complete checkpoint that loads; resume from the out dir is exact.
 //  * PreprocessKilledMidShard: no partial shard under its final name; the rerun reuses the complete
@@ -243,16 +244,19 @@ TEST_F(FaultTest, HungRankWatchdog) {
   EXPECT_NE(job.Log().find("rank 0 blocked in MPI_Allreduce for more than 3 s"), std::string::npos) << job.Log();
 }
 
+// Open MPI 4.1's mpirun, on SIGTERM, waits odls_base_sigkill_timeout s (default 1), sends the ranks
+// SIGTERM, waits as long again, then SIGKILLs them: with the default, a step + checkpoint longer than
+// ~1 s (the ASan build, any real config) is killed. The test runs what README tells users to set.
 TEST_F(FaultTest, SigtermToMpirun) {
   const fs::path out = tmp_ / "run";
-  Background job(TrainCmd(out, 500), tmp_ / "job.log");
+  Background job(TrainCmd(out, 500, "", "OMPI_MCA_odls_base_sigkill_timeout=10 "), tmp_ / "job.log");
   auto lines = [&] {
     const std::string m = ReadText(out / "metrics.jsonl");
     return std::count(m.begin(), m.end(), '\n');
   };
   ASSERT_TRUE(WaitFor([&] { return lines() >= 2; }, 90)) << job.Log();
   ASSERT_EQ(kill(job.pid(), SIGTERM), 0);
-  const int code = job.Wait(30);
+  const int code = job.Wait(60);
   ASSERT_NE(code, -1) << job.Log();
   // Open MPI's mpirun reports 1 when it was told to terminate, even though every rank exited 0 after
   // the checkpoint; the ranks' clean exit is what the log shows.

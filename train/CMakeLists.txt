@@ -58,6 +58,7 @@ function(rdvo_add_mpi_test name)
   if(NOT A_NP)
     set(A_NP 2)
   endif()
+  rdvo_scaled_timeout(A_TIMEOUT ${A_TIMEOUT})
   add_test(NAME ${name} COMMAND ${MPIEXEC_EXECUTABLE} -np ${A_NP} --oversubscribe --bind-to none
     -x OMP_NUM_THREADS=1 $<TARGET_FILE:${name}>)
   set_tests_properties(${name} PROPERTIES TIMEOUT ${A_TIMEOUT} LABELS "train;mpi"
