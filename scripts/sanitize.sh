@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # ASan + UBSan build of rdvo in build-asan/ (CMake -DRDVO_SANITIZE=ON, with the LibTorch PCH), then ctest.
 #
-#   scripts/sanitize.sh [ctest args...]          every test but the Slurm one (unit, CLI, MPI, fault, slow)
+#   scripts/sanitize.sh [ctest args...]          every test but the Slurm and `slow` ones (unit, CLI, MPI,
+#                                                fault); `-L slow` adds the learning test (> 40 min here)
 #   scripts/sanitize.sh --quick [ctest args...]  the subset .ci/run uses: common/, geometry/, pipeline/ and
 #                                                the parser/shard tests (no `rdvo` binary, ~1/3 of the build)
 #   RDVO_SANITIZE_JOBS=1                         build parallelism (default 2)
@@ -10,7 +11,7 @@
 # Release. Runtime options: LibTorch/OpenMP/Open MPI keep process-lifetime allocations, so leak detection
 # is off; any ASan or UBSan report aborts the process (halt_on_error), so ctest fails on a finding. The
 # MPI tests run each rank under ASan (mpirun forwards the environment).
-# Measured on the idle 2-core box: full build ~25 min cold, tests ~15 min; --quick ~10 + ~2 min.
+# Measured on the 2-core box: full build ~25 min cold, tests ~17 min; --quick ~15-20 min cold.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SRC=$(pwd)
@@ -32,7 +33,7 @@ if [ $QUICK = 1 ]; then
   mapfile -t TARGETS < <(cd "$BUILD" && ctest -N "${SELECT[@]}" | sed -n 's/^ *Test *#[0-9]*: *//p')
   [ ${#TARGETS[@]} -gt 0 ] || { echo "sanitize: no tests match $QUICK_TESTS" >&2; exit 1; }
 else
-  SELECT=(-LE cluster)
+  SELECT=(-LE 'cluster|slow')
   TARGETS=(all)
 fi
 nice ninja -C "$BUILD" -j"${RDVO_SANITIZE_JOBS:-2}" "${TARGETS[@]}"
