@@ -11,7 +11,7 @@
 # Release. Runtime options: LibTorch/OpenMP/Open MPI keep process-lifetime allocations, so leak detection
 # is off; any ASan or UBSan report aborts the process (halt_on_error), so ctest fails on a finding. The
 # MPI tests run each rank under ASan (mpirun forwards the environment).
-# Measured on the 2-core box: full build ~25 min cold, tests ~17 min; --quick ~15-20 min cold.
+# Measured on the 2-core box: full build ~25 min cold, tests ~17 min; --quick ~19 min cold build + 40 s tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SRC=$(pwd)
