@@ -116,6 +116,23 @@ void CommitFile(const std::string& temp_path, const std::string& path, Durabilit
   }
 }
 
+void WriteViaTempFile(const std::string& path, const std::string& what,
+                      const std::function<bool(const std::string& temp_path)>& write, Durability durability) {
+  const std::string temp = TempPathFor(path, /*keep_extension=*/true);
+  bool ok = false;
+  try {
+    ok = write(temp);
+  } catch (...) {
+    RemoveQuietly(temp);
+    throw;
+  }
+  if (!ok) {
+    RemoveQuietly(temp);
+    throw std::runtime_error(path + ": cannot write " + what);
+  }
+  CommitFile(temp, path, durability);
+}
+
 void CommitDirectory(const std::string& temp_dir, const std::string& path, Durability durability) {
   if (durability == Durability::kSync) FsyncPath(temp_dir, path);  // the entries created inside it
   Rename(temp_dir, path);

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <cstddef>
+#include <functional>
 #include <string>
 #include <string_view>
 
@@ -53,6 +54,13 @@ class AtomicFile {
 // For files that another library wrote to `temp_path` (HDF5, cv::imwrite): syncs it (kSync), renames it
 // to `path` and syncs the directory. On failure removes `temp_path` and throws.
 void CommitFile(const std::string& temp_path, const std::string& path, Durability durability = Durability::kSync);
+
+// For libraries that write a file by name and report failure as `false` (cv::imwrite): calls
+// write(temp) with TempPathFor(path, /*keep_extension=*/true); on false or an exception removes the
+// temporary and throws "<path>: cannot write <what>"; then CommitFile.
+void WriteViaTempFile(const std::string& path, const std::string& what,
+                      const std::function<bool(const std::string& temp_path)>& write,
+                      Durability durability = Durability::kSync);
 
 // Renames a finished directory (every file in it already synced) to `path` and syncs the parent.
 void CommitDirectory(const std::string& temp_dir, const std::string& path, Durability durability = Durability::kSync);

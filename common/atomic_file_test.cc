@@ -168,6 +168,35 @@ TEST_F(AtomicFileTest, CommitFileRenamesOrRemovesTheTemp) {
   EXPECT_THROW(CommitFile(Path("missing.tmp"), Path("m")), std::runtime_error);
 }
 
+TEST_F(AtomicFileTest, WriteViaTempFileCommitsOrCleansUp) {
+  const std::string p = Path("preview.png");
+  std::string seen;
+  WriteViaTempFile(p, "PNG", [&](const std::string& tmp) {
+    seen = tmp;
+    std::ofstream(tmp) << "img";
+    return true;
+  });
+  EXPECT_EQ(seen, TempPathFor(p, true)) << "the writer gets a temp name keeping the extension";
+  EXPECT_EQ(Read(p), "img");
+  // The writer reports failure after leaving a partial file: removed, error names the path + what.
+  try {
+    WriteViaTempFile(Path("bad.png"), "preview", [&](const std::string& tmp) {
+      std::ofstream(tmp) << "partial";
+      return false;
+    });
+    FAIL();
+  } catch (const std::runtime_error& e) {
+    EXPECT_EQ(std::string(e.what()), Path("bad.png") + ": cannot write preview");
+  }
+  EXPECT_THROW(WriteViaTempFile(Path("thrown.png"), "PNG",
+                                [&](const std::string& tmp) -> bool {
+                                  std::ofstream(tmp) << "partial";
+                                  throw std::runtime_error("encoder failed");
+                                }),
+               std::runtime_error);
+  EXPECT_EQ(Listing(), std::vector<std::string>{"preview.png"});
+}
+
 TEST_F(AtomicFileTest, CommitDirectoryMovesAWholeTree) {
   fs::create_directories(Path(".ckpt.tmp"));
   WriteFileAtomic(Path(".ckpt.tmp/model.pt"), "weights");

@@ -260,13 +260,7 @@ void WriteDepthPng(const std::string& path, const cv::Mat& depth, files::Durabil
     }
   }
   // The temp name keeps the .png extension so that imwrite picks the encoder.
-  const std::string tmp = files::TempPathFor(path, /*keep_extension=*/true);
-  if (!cv::imwrite(tmp, out)) {
-    std::error_code ec;
-    fs::remove(tmp, ec);
-    throw std::runtime_error(path + ": cannot write PNG");
-  }
-  files::CommitFile(tmp, path, durability);
+  files::WriteViaTempFile(path, "PNG", [&](const std::string& tmp) { return cv::imwrite(tmp, out); }, durability);
 }
 
 std::vector<DepthFilePair> MatchDepthFiles(const std::string& pred_dir, const std::string& gt_dir) {

@@ -300,14 +300,9 @@ InferSummary RunInference(const InferOptions& options) {
     WriteDepthPng((out / "depth" / (frame.name + ".png")).string(), depth, kPerFrame);
     if (options.write_npy) WriteNpyImage((out / "npy" / (frame.name + ".npy")).string(), depth, kPerFrame);
     if (options.write_preview) {
-      const std::string p = (out / "preview" / (frame.name + ".png")).string();
-      const std::string tmp = files::TempPathFor(p, /*keep_extension=*/true);
-      if (!cv::imwrite(tmp, Preview(inv))) {
-        std::error_code ec;
-        fs::remove(tmp, ec);
-        throw std::runtime_error(p + ": cannot write preview");
-      }
-      files::CommitFile(tmp, p, kPerFrame);
+      const cv::Mat preview = Preview(inv);
+      files::WriteViaTempFile((out / "preview" / (frame.name + ".png")).string(), "preview",
+                              [&](const std::string& tmp) { return cv::imwrite(tmp, preview); }, kPerFrame);
     }
     summary.names.push_back(frame.name);
     summary.T_world_cam.push_back(r.T_world_cam);

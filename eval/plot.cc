@@ -129,13 +129,7 @@ void WriteLinePlot(const std::string& path_stem, const std::vector<PlotSeries>& 
     legend_y += 18;
   }
   const fs::path png = path_stem + ".png", svg = path_stem + ".svg";
-  const std::string png_tmp = files::TempPathFor(png.string(), /*keep_extension=*/true);
-  if (!cv::imwrite(png_tmp, img)) {
-    std::error_code ec;
-    fs::remove(png_tmp, ec);
-    throw std::runtime_error(png.string() + ": cannot write PNG");
-  }
-  files::CommitFile(png_tmp, png.string());
+  files::WriteViaTempFile(png.string(), "PNG", [&](const std::string& tmp) { return cv::imwrite(tmp, img); });
 
   // SVG.
   std::string s;

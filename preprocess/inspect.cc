@@ -186,13 +186,8 @@ std::string DumpWindow(const std::string& shard_or_manifest, int64_t window, con
       }
       fs::create_directories(out_dir);
       const std::string out = (fs::path(out_dir) / ("window_" + std::to_string(window) + ".png")).string();
-      const std::string temp = files::TempPathFor(out, /*keep_extension=*/true);
-      if (!cv::imwrite(temp, strip)) {
-        std::error_code ec;
-        fs::remove(temp, ec);
-        throw std::runtime_error(out + ": cannot write PNG");
-      }
-      files::CommitFile(temp, out, files::Durability::kNoSync);
+      files::WriteViaTempFile(out, "PNG", [&](const std::string& tmp) { return cv::imwrite(tmp, strip); },
+                              files::Durability::kNoSync);
       return out;
     }
   }
