@@ -12,7 +12,6 @@
 #include <fstream>
 #include <sstream>
 #include <cstring>
-#include <unistd.h>
 #include <stdexcept>
 
 #include "common/atomic_file.h"

@@ -1,6 +1,5 @@
 #include "eval/npy.h"
 
-#include <unistd.h>
 
 #include <cstring>
 #include <filesystem>

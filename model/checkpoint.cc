@@ -2,8 +2,6 @@
 
 #include "common/atomic_file.h"
 
-#include <cerrno>
-#include <cstring>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>

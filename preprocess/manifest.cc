@@ -3,14 +3,11 @@
 
 #include "common/atomic_file.h"
 #include <algorithm>
-#include <cerrno>
-#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <set>
 #include <sstream>
 #include <stdexcept>
-#include <unistd.h>
 
 #include "preprocess/shard.h"
 
