@@ -14,6 +14,8 @@ int BenchTrain(int argc, char** argv);
 int BenchInfer(int argc, char** argv);
 int BenchGemm(int argc, char** argv);
 int BenchScaling(int argc, char** argv);
+// Training from scratch on synthetic sequences, held-out depth/odometry metrics vs steps (bench/learn.h).
+int BenchLearn(int argc, char** argv);
 // The per-rank worker `rdvo bench scaling` launches under mpirun (runs the real Trainer).
 int BenchTrainRank(int argc, char** argv);
 

@@ -235,6 +235,10 @@ const std::vector<Benchmark>& Benchmarks() {
        rdvo::cli::bench::BenchInfer},
       {"gemm", "torch::mm 2048^2 GFLOP/s (SGEMM peak) vs the training step's convolution GFLOP/s [--config --python]",
        rdvo::cli::bench::BenchGemm},
+      {"learn",
+       "train from scratch on rdvo synth, held-out AbsRel/delta/t_err/r_err/ATE vs steps and time [--configs "
+       "--presets --modes --steps --eval-every --windows]",
+       rdvo::cli::bench::BenchLearn},
       {"scaling", "Trainer throughput 1 rank x 2 threads vs 2 ranks x 1 thread (mpirun), allreduce share [--config]",
        rdvo::cli::bench::BenchScaling},
       {"train-rank", "(internal) one rank of `bench scaling`: the Trainer for --warmup + --iters steps [--out]",

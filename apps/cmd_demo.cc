@@ -1,7 +1,9 @@
 // rdvo demo: the whole mission on rdvo's embedded default (a synthetic scene), or on real KITTI data:
-// synth → preprocess (0.3 m keyframes, 10-frame windows, shards) → mpirun -np 2 train (tiny config,
-// supervised) → infer on a held-out sequence → eval-depth + eval-odom → inspect of a shard and of the
-// checkpoint; writes OUT/report.md with the metrics, the commands it ran and links to the outputs.
+// synth (training sequences + a held-out sequence from seeds training never sees) → preprocess (0.3 m
+// keyframes, 10-frame windows, shards) → mpirun -np 2 train (tiny config, `rdvo` preset, supervised) →
+// infer on the held-out sequence → eval-depth + eval-odom → inspect of a shard and of the checkpoint;
+// writes OUT/report.md with the metrics next to the demo's targets (issue 13), the commands it ran and
+// links to the outputs. --check-targets makes a missed target an error (CI runs it that way).
 //
 // Every stage runs this same binary as a subprocess (exactly the command a user would type, logged in
 // the report), so the demo exercises the real CLI.
@@ -20,6 +22,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "apps/command.h"
 #include "common/atomic_file.h"
 
@@ -31,12 +35,25 @@ DECLARE_string(kitti_odom);
 DECLARE_string(config);
 DECLARE_string(mode);
 DEFINE_string(demo_sequences, "00", "With --kitti-odom: the sequences to train on (the last one is also inferred)");
-DEFINE_int32(ranks, 2, "MPI ranks for the demo's training");
-DEFINE_string(demo_lr, "2e-3", "Adam learning rate of the demo (higher than the paper's 2e-4 so a few hundred steps learn)");
-DEFINE_int32(train_steps, 300, "Training steps of the demo");
-DEFINE_int32(synth_frames, 160, "Frames per synthetic sequence");
+DECLARE_int32(ranks);  // apps/shared_flags.cc
+DEFINE_string(demo_preset, "rdvo", "Training preset of the demo (paper | official | rdvo)");
+// The demo's short schedule (issue 13, BENCHMARKS.md "Learning"): 3-frame windows at lr 2e-3 for 1300
+// steps beat the preset's 10-frame windows at lr 1e-3 (and 5-frame windows) for the same minutes of
+// training; inference still streams the whole held-out sequence with the LSTM states carried.
+DEFINE_string(demo_lr, "2e-3", "Adam learning rate of the demo (\"\" = the preset's)");
+DEFINE_int32(demo_seq_len, 3, "Window length of the demo's synthetic shards (preprocess --seq-len)");
+DEFINE_int32(train_steps, 1300, "Training steps of the demo");
+DEFINE_int32(synth_sequences, 16, "Synthetic training sequences (seeds --seed ...); the held-out one has seed 1000");
+DEFINE_int32(synth_frames, 100, "Frames per synthetic training sequence");
+DECLARE_int32(test_frames);   // apps/shared_flags.cc (demo default 300)
+DECLARE_int32(synth_height);  // (demo default 64)
+DECLARE_int32(synth_width);   // (demo default 208)
 DEFINE_int32(demo_height, 32, "Image height of the demo's shards (the tiny config's input)");
 DEFINE_int32(demo_width, 104, "Image width of the demo's shards (the tiny config's input)");
+DEFINE_bool(check_targets, false,
+            "Exit with status 1 when a held-out metric misses the demo's target (AbsRel <= 0.12, delta < 1.25 >= "
+            "0.85, t_err <= 20 %); the report shows them either way");
+
 
 namespace fs = std::filesystem;
 
@@ -133,12 +150,57 @@ std::string ReadFile(const fs::path& p) {
   return ss.str();
 }
 
-void WriteReport(const fs::path& out, const DemoRunner& runner, const std::string& data_desc) {
+// The demo's targets (issue 13) and the measured values, from the eval stages' --json output.
+struct TargetCheck {
+  std::string metric, relation;
+  double target = 0, value = 0;
+  bool known = false;
+  bool met() const { return known && (relation == "<=" ? value <= target : value >= target); }
+};
+
+std::vector<TargetCheck> CheckTargets(const DemoRunner& runner) {
+  std::vector<TargetCheck> out = {{"AbsRel", "<=", 0.12}, {"δ < 1.25", ">=", 0.85}, {"t_err (%, 7-DoF)", "<=", 20.0}};
+  try {
+    const auto d = nlohmann::json::parse(runner.ReadLog("depth metrics (json)"));
+    out[0].value = d.at("metrics").at("abs_rel").get<double>();
+    out[1].value = d.at("metrics").at("a1").get<double>();
+    out[0].known = out[1].known = true;
+  } catch (const std::exception&) {
+  }
+  try {
+    const auto o = nlohmann::json::parse(runner.ReadLog("odometry metrics (json)"));
+    const auto& s = o.at("sequences").at(0);
+    if (s.at("num_segments").get<int64_t>() > 0) {
+      out[2].value = s.at("t_err_percent").get<double>();
+      out[2].known = true;
+    }
+  } catch (const std::exception&) {
+  }
+  return out;
+}
+
+void WriteReport(const fs::path& out, const DemoRunner& runner, const std::string& data_desc,
+                 const std::vector<TargetCheck>& targets) {
   std::ostringstream r;
   {
     r << "# rdvo demo report\n\n";
-    r << "Data: " << data_desc << ". Model config `" << FLAGS_config << "`, " << FLAGS_ranks
-      << " MPI ranks, " << FLAGS_train_steps << " steps, mode " << FLAGS_mode << ".\n\n";
+    r << "Data: " << data_desc << ". Model config `" << FLAGS_config << "`, preset `" << FLAGS_demo_preset << "`, "
+      << FLAGS_ranks << " MPI ranks, " << FLAGS_train_steps << " steps"
+      << (FLAGS_demo_lr.empty() ? std::string() : " at lr " + FLAGS_demo_lr) << ", mode " << FLAGS_mode << ".\n\n";
+    if (!targets.empty()) {
+      r << "## Held-out metrics against the demo's targets\n\n| metric | measured | target | |\n|---|---|---|---|\n";
+      for (const auto& t : targets) {
+        char line[256];
+        if (t.known)
+          std::snprintf(line, sizeof(line), "| %s | %.4g | %s %.4g | %s |\n", t.metric.c_str(), t.value,
+                        t.relation.c_str(), t.target, t.met() ? "met" : "**missed**");
+        else
+          std::snprintf(line, sizeof(line), "| %s | n/a | %s %.4g | **not measured** |\n", t.metric.c_str(),
+                        t.relation.c_str(), t.target);
+        r << line;
+      }
+      r << "\n";
+    }
     r << "## Depth (Eigen protocol, held-out sequence)\n\n```\n" << runner.ReadLog("evaluate depth") << "```\n\n";
     r << "## Odometry (KITTI devkit metrics, held-out sequence)\n\n```\n" << runner.ReadLog("evaluate odometry")
       << "```\n\n";
@@ -160,10 +222,14 @@ int Run(int argc, char** argv) {
   if (FLAGS_out.empty()) FLAGS_out = "demo_out";
   if (FLAGS_config.empty()) FLAGS_config = "tiny";
   if (FLAGS_mode.empty()) FLAGS_mode = "supervised";
+  if (FLAGS_test_frames <= 0) FLAGS_test_frames = 300;
+  if (FLAGS_synth_height <= 0) FLAGS_synth_height = 64;
+  if (FLAGS_synth_width <= 0) FLAGS_synth_width = 208;
   if (!FLAGS_kitti_raw.empty() && !FLAGS_kitti_odom.empty())
     LOG(FATAL) << "rdvo demo: give at most one of --kitti-raw and --kitti-odom";
   if (FLAGS_ranks < 1) LOG(FATAL) << "rdvo demo: --ranks must be >= 1 (got " << FLAGS_ranks << ")";
   if (FLAGS_train_steps < 1) LOG(FATAL) << "rdvo demo: --train-steps must be >= 1";
+  if (FLAGS_demo_seq_len < 2) LOG(FATAL) << "rdvo demo: --demo-seq-len must be >= 2";
   const fs::path out = fs::absolute(FLAGS_out);
   fs::create_directories(out);
   const std::string rdvo = Quote(SelfExe());
@@ -171,20 +237,38 @@ int Run(int argc, char** argv) {
   const std::string size = " --height " + std::to_string(FLAGS_demo_height) + " --width " +
                            std::to_string(FLAGS_demo_width);
   DemoRunner runner(out);
-  std::string data_desc, infer_input, gt_depth, gt_poses;
+  std::string data_desc, infer_input, infer_calib, gt_depth, gt_poses;
   const std::string shards = Quote((out / "shards").string());
-  if (FLAGS_kitti_odom.empty() && FLAGS_kitti_raw.empty()) {
-    data_desc = "synthetic scene from `rdvo synth` (sequences 00-01 train, 02 held out)";
-    runner.Add("synthesise scene",
-               rdvo + " synth --out " + Quote((out / "synth").string()) + " --num-sequences 3 --frames " +
-                   std::to_string(FLAGS_synth_frames) + " --seed 7 --stops --turns",
+  const bool synthetic = FLAGS_kitti_odom.empty() && FLAGS_kitti_raw.empty();
+  if (synthetic) {
+    data_desc = "synthetic scenes from `rdvo synth`: " + std::to_string(FLAGS_synth_sequences) + " training sequences (seeds 7-" +
+                std::to_string(6 + FLAGS_synth_sequences) + ", " + std::to_string(FLAGS_synth_frames) +
+                " frames each, cruise speeds 5-15 m/s varying by +-30 %, stops, turns) and one held-out sequence "
+                "(seed 1000, " + std::to_string(FLAGS_test_frames) + " frames)";
+    const std::string variety = " --stops --turns --speed-spread 0.5 --speed-jitter 0.3 --height " +
+                                std::to_string(FLAGS_synth_height) + " --width " + std::to_string(FLAGS_synth_width);
+    runner.Add("synthesise scenes",
+               rdvo + " synth --out " + Quote((out / "synth").string()) + " --num-sequences " +
+                   std::to_string(FLAGS_synth_sequences) + " --frames " + std::to_string(FLAGS_synth_frames) +
+                   " --seed 7" + variety,
                1);
+    runner.Add("synthesise held-out scene",
+               rdvo + " synth --out " + Quote((out / "heldout").string()) + " --num-sequences 1 --frames " +
+                   std::to_string(FLAGS_test_frames) + " --seed 1000" + variety,
+               0.3);
+    std::string seqs;
+    for (int k = 0; k < FLAGS_synth_sequences; ++k) {
+      char n[16];
+      std::snprintf(n, sizeof(n), "%s%02d", k ? "," : "", k);
+      seqs += n;
+    }
     runner.Add("preprocess", rdvo + " preprocess --kitti-odom " + Quote((out / "synth").string()) +
-                                 " --sequences 00,01 --out " + shards + size + " --min-baseline 0.3 --seq-len 10",
-               1);
-    infer_input = (out / "synth" / "sequences" / "02" / "image_2").string();
-    gt_depth = (out / "synth" / "sequences" / "02" / "depth").string();
-    gt_poses = (out / "synth" / "poses" / "02.txt").string();
+                                 " --sequences " + seqs + " --out " + shards + size + " --min-baseline 0.3 --seq-len " + std::to_string(FLAGS_demo_seq_len),
+               0.3);
+    infer_input = (out / "heldout" / "sequences" / "00" / "image_2").string();
+    infer_calib = (out / "heldout" / "sequences" / "00" / "calib.txt").string();
+    gt_depth = (out / "heldout" / "sequences" / "00" / "depth").string();
+    gt_poses = (out / "heldout" / "poses" / "00.txt").string();
   } else if (!FLAGS_kitti_odom.empty()) {
     data_desc = "KITTI odometry at `" + FLAGS_kitti_odom + "`, sequences " + FLAGS_demo_sequences;
     runner.Add("preprocess", rdvo + " preprocess --kitti-odom " + Quote(FLAGS_kitti_odom) + " --sequences " +
@@ -192,6 +276,7 @@ int Run(int argc, char** argv) {
                1);
     const std::string last = FLAGS_demo_sequences.substr(FLAGS_demo_sequences.find_last_of(',') + 1);
     infer_input = (fs::path(FLAGS_kitti_odom) / "sequences" / last / "image_2").string();
+    infer_calib = (fs::path(FLAGS_kitti_odom) / "sequences" / last / "calib.txt").string();
     gt_poses = (fs::path(FLAGS_kitti_odom) / "poses" / (last + ".txt")).string();
   } else {
     data_desc = "KITTI raw at `" + FLAGS_kitti_raw + "`";
@@ -204,31 +289,53 @@ int Run(int argc, char** argv) {
   runner.Add("train (" + std::to_string(FLAGS_ranks) + " ranks)",
              "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun -np " +
                  std::to_string(FLAGS_ranks) + " --oversubscribe --bind-to none " + rdvo + " train --data " +
-                 shards + " --out " + run + " --config " + FLAGS_config + " --mode " + FLAGS_mode +
-                 " --max-steps " + std::to_string(FLAGS_train_steps) + " --epochs 100000 --lr " + FLAGS_demo_lr +
-                 " --threads " +
+                 shards + " --out " + run + " --config " + FLAGS_config + " --preset " + FLAGS_demo_preset +
+                 " --mode " + FLAGS_mode + " --max-steps " + std::to_string(FLAGS_train_steps) + " --epochs 100000" +
+                 (FLAGS_demo_lr.empty() ? std::string() : " --lr " + FLAGS_demo_lr) + " --threads " +
                  std::to_string(threads_per_rank),
              12);
   // The trainer names its newest checkpoint directory in RUN/latest.
   const std::string ckpt = "\"" + (out / "run").string() + "/$(cat " + Quote((out / "run" / "latest").string()) + ")\"";
   runner.Add("inspect checkpoint", rdvo + " inspect " + ckpt, 0.2);
   const std::string pred = Quote((out / "pred").string());
-  runner.Add("infer", rdvo + " infer --checkpoint " + ckpt + " --input " + Quote(infer_input) + " --out " + pred, 1);
-  if (!gt_depth.empty())
-    runner.Add("evaluate depth", rdvo + " eval-depth --pred " + Quote((out / "pred" / "depth").string()) +
-                                     " --gt " + Quote(gt_depth) + " --crop none --max-depth 80" +
-                                     (FLAGS_mode == "unsupervised" ? " --median-scaling" : ""),
-               0.3);
-  if (!gt_poses.empty())
-    runner.Add("evaluate odometry", rdvo + " eval-odom --gt " + Quote(gt_poses) + " --pred " +
-                                        Quote((out / "pred" / "poses_kitti.txt").string()) +
-                                        " --align 7dof --plot " + Quote((out / "odom_plots").string()),
-               0.3);
+  runner.Add("infer", rdvo + " infer --checkpoint " + ckpt + " --input " + Quote(infer_input) +
+                          (infer_calib.empty() || !fs::exists(infer_calib) && !synthetic ? std::string()
+                                                                                         : " --calib " + Quote(infer_calib)) +
+                          " --out " + pred,
+             1);
+  if (!gt_depth.empty()) {
+    const std::string cmd = rdvo + " eval-depth --pred " + Quote((out / "pred" / "depth").string()) + " --gt " +
+                            Quote(gt_depth) + " --crop none --max-depth 80" +
+                            (FLAGS_mode == "unsupervised" ? " --median-scaling" : "");
+    runner.Add("evaluate depth", cmd, 0.3);
+    runner.Add("depth metrics (json)", cmd + " --json", 0.1);
+  }
+  if (!gt_poses.empty()) {
+    const std::string cmd = rdvo + " eval-odom --gt " + Quote(gt_poses) + " --pred " +
+                            Quote((out / "pred" / "poses_kitti.txt").string()) + " --align 7dof";
+    runner.Add("evaluate odometry", cmd + " --plot " + Quote((out / "odom_plots").string()), 0.3);
+    runner.Add("odometry metrics (json)", cmd + " --json", 0.1);
+  }
   const bool ok = runner.RunAll();
-  WriteReport(out, runner, data_desc);
+  std::vector<TargetCheck> targets;
+  if (synthetic && ok) targets = CheckTargets(runner);
+  WriteReport(out, runner, data_desc, targets);
   std::fprintf(stderr, "rdvo demo: report at %s\n", (out / "report.md").c_str());
   if (ok) std::cout << ReadFile(out / "report.md");
-  return ok ? 0 : 1;
+  if (!ok) return 1;
+  bool all_met = true;
+  for (const auto& t : targets) {
+    if (!t.met())
+      std::fprintf(stderr, "rdvo demo: held-out %s = %s, target %s %g: %s\n", t.metric.c_str(),
+                   t.known ? std::to_string(t.value).c_str() : "n/a", t.relation.c_str(), t.target,
+                   t.known ? "missed" : "not measured");
+    all_met = all_met && t.met();
+  }
+  if (FLAGS_check_targets && !all_met) {
+    std::fprintf(stderr, "rdvo demo: error: the held-out metrics miss the demo's targets (--check-targets)\n");
+    return 1;
+  }
+  return 0;
 }
 
 }  // namespace

@@ -21,9 +21,7 @@ DEFINE_string(split, "", "Evaluate --checkpoint on a test split of --kitti-raw i
 DEFINE_string(split_file, "",
               "With --split eigen: the test list (eigen_test_files.txt style: \"<date>/<drive> <frame> <l|r>\" per "
               "line); default <kitti-raw>/eigen_test_files.txt, then ../shared/data/splits/eigen_test_files.txt");
-DEFINE_string(windows, "",
-              "With --split: window sizes, e.g. 1,3,5,10,20,all (default 1,10: single-view and multi-view); "
-              "window w = the test frame preceded by w-1 frames, all = the drive up to it");
+DECLARE_string(windows);  // apps/shared_flags.cc
 DEFINE_bool(skip_missing, false,
             "With --split: skip (and count) list lines whose test image or ground truth does not exist instead of "
             "failing");

@@ -21,6 +21,9 @@ DEFINE_bool(stops, false, "Stand still once per --stop_every frames (exercises t
 DEFINE_int32(stop_every, 100, "With --stops: one stop centred in every block of this many frames");
 DEFINE_bool(turns, false, "Smooth left/right turns of 40-90 degrees along the path");
 DEFINE_double(speed, 10.0, "Driving speed in m/s (10 m/s at 10 Hz = 1 m per frame)");
+DEFINE_double(speed_spread, 0.0,
+              "Per-sequence cruise speed = --speed * U(1 - s, 1 + s), seeded (0 = all sequences at --speed)");
+DEFINE_double(speed_jitter, 0.0, "Smooth speed variation within a sequence, +- this fraction of the cruise speed");
 DEFINE_double(fps, 10.0, "Frame rate (Hz)");
 DEFINE_int32(png_compression, 1, "PNG compression level 0..9");
 
@@ -47,9 +50,12 @@ int Run(int argc, char** argv) {
   options.stop_every_frames = FLAGS_stop_every;
   options.turns = FLAGS_turns;
   options.speed = FLAGS_speed;
+  options.speed_spread = FLAGS_speed_spread;
+  options.speed_jitter = FLAGS_speed_jitter;
   options.fps = FLAGS_fps;
   options.max_depth = given("max_depth") ? FLAGS_max_depth : 200.0;
   options.png_compression = FLAGS_png_compression;
+  options.jobs = std::max(1, rdvo::cli::RequestedThreads());
   try {
     const auto t0 = std::chrono::steady_clock::now();
     rdvo::preprocess::SynthesiseScene(options, FLAGS_out);
@@ -66,5 +72,5 @@ int Run(int argc, char** argv) {
 
 RDVO_REGISTER_COMMAND("synth", "Render a synthetic textured scene with exact depth and poses (KITTI odometry layout)",
                       "rdvo synth --out DIR [--frames N] [--height 128 --width 416] [--seed S] [--num-sequences K] "
-                      "[--stops] [--turns] [--speed m/s]",
+                      "[--stops] [--turns] [--speed m/s] [--speed-spread 0.5] [--speed-jitter 0.3]",
                       Run);

@@ -23,7 +23,29 @@ DECLARE_uint64(seed);
 DEFINE_string(data, "", "train: training shards (manifest.json or its folder)");
 DEFINE_string(val_data, "", "train: held-out shards for depth metrics every --val-every steps");
 DEFINE_string(resume, "", "train: continue exactly from a checkpoint dir (or an --out dir with `latest`)");
-DEFINE_string(preset, "paper", "train: loss/optimiser preset (paper | official)");
+DEFINE_string(preset, "paper",
+              "train: loss/optimiser preset (paper | official | rdvo); rdvo also changes the model config "
+              "(pose refinement, translation scale 1, initial depth 10 m)");
+DEFINE_string(depth_loss, "", "train: supervised depth error inverse-l1 | log-l1 (\"\" = preset: paper/official "
+              "inverse-l1, rdvo log-l1)");
+DEFINE_string(supervised_photometric, "",
+              "train: in supervised mode also train the photometric terms: true | false (\"\" = preset: "
+              "paper/official true, rdvo false)");
+DEFINE_string(smoothness_normalize, "",
+              "train: smoothness of mean-normalised inverse depth (monodepth2): true | false (\"\" = preset: "
+              "paper/official false, rdvo true)");
+DEFINE_string(depth_scale_normalize, "",
+              "train: unsupervised losses and pose refinement on inverse depth rescaled to a mean of 0.1 per "
+              "window: true | false (\"\" = preset: paper/official false, rdvo true)");
+DEFINE_double(w_pose_distill, -1, "train: pose net towards the refined poses (-1 = preset: rdvo 1)");
+DEFINE_string(lr_schedule, "", "train: constant | cosine (\"\" = preset: paper/official constant, rdvo cosine)");
+DEFINE_int64(warmup_steps, -1, "train: linear learning-rate warm-up steps of the cosine schedule (-1 = preset: 50)");
+DEFINE_double(lr_min_factor, -1, "train: cosine schedule's final lr / lr (-1 = 0.05)");
+DEFINE_int32(pose_refine_iters, -1,
+             "train: model config: direct-alignment iterations per pyramid level after the pose net (0 = off; "
+             "-1 = preset: rdvo 8, else 0)");
+DEFINE_double(depth_init, -1, "train: model config: initial depth in metres (0 = default init; -1 = preset: rdvo 10)");
+DEFINE_double(pose_translation_scale, -1, "train: model config: translation output scale (-1 = preset: rdvo 1, else 0.01)");
 DEFINE_string(norm, "", "train: override the model config's normalisation (batch | group | none)");
 DEFINE_int32(epochs, 0, "train: total epochs (0 = preset: 30)");
 DEFINE_int32(consecutive_epochs, -1, "train: curriculum: consecutive-view epochs before multi-view (-1 = preset: 20)");
@@ -38,6 +60,9 @@ DEFINE_int64(val_every, 0, "train: with --val-data, depth metrics every N steps 
 DEFINE_bool(shuffle, true, "train: shuffle the windows every epoch (seeded)");
 DEFINE_string(photometric, "", "train: photometric error l1 | ssim (\"\" = preset)");
 DEFINE_double(ssim_alpha, -1, "train: SSIM share alpha of the ssim photometric error (-1 = 0.85)");
+DEFINE_string(reprojection_reduction, "",
+              "train: per-pair photometric reduction image (mean over the image, the paper) | valid (mean over the "
+              "valid pixels, the released code) (\"\" = preset: paper/official image, rdvo valid)");
 DEFINE_string(view_weights, "", "train: multi-view decay paper (1/(2^d-1)) | official (1/(10*2^(d-1))) (\"\" = preset)");
 DEFINE_double(self_weight, -1, "train: weight of the self-warp term (-1 = preset: paper 0, official 0.1)");
 DEFINE_double(w_reprojection, -1, "train: reprojection weight (-1 = preset: 1)");
@@ -82,6 +107,8 @@ int Run(int argc, char** argv) {
     auto& w = o.loss.weights;
     if (!FLAGS_photometric.empty()) r.photometric = rdvo::train::ParsePhotometricKind(FLAGS_photometric);
     if (FLAGS_ssim_alpha >= 0) r.ssim_alpha = FLAGS_ssim_alpha;
+    if (!FLAGS_reprojection_reduction.empty())
+      r.reduction = rdvo::train::ParseReprojectionReduction(FLAGS_reprojection_reduction);
     if (!FLAGS_view_weights.empty()) r.view_weights = rdvo::geometry::ParseViewWeightScheme(FLAGS_view_weights);
     if (FLAGS_self_weight >= 0) r.self_weight = FLAGS_self_weight;
     if (FLAGS_w_reprojection >= 0) w.reprojection = FLAGS_w_reprojection;
@@ -90,11 +117,35 @@ int Run(int argc, char** argv) {
     if (FLAGS_w_smooth >= 0) w.smoothness = FLAGS_w_smooth;
     if (FLAGS_w_depth >= 0) w.depth_l1 = FLAGS_w_depth;
     if (FLAGS_w_grad_sim >= 0) w.grad_similarity = FLAGS_w_grad_sim;
+    if (FLAGS_w_pose_distill >= 0) w.pose_distill = FLAGS_w_pose_distill;
+    if (!FLAGS_supervised_photometric.empty()) {
+      if (FLAGS_supervised_photometric != "true" && FLAGS_supervised_photometric != "false")
+        throw std::invalid_argument("--supervised-photometric must be true or false");
+      o.loss.supervised_photometric = FLAGS_supervised_photometric == "true";
+    }
+    if (!FLAGS_smoothness_normalize.empty()) {
+      if (FLAGS_smoothness_normalize != "true" && FLAGS_smoothness_normalize != "false")
+        throw std::invalid_argument("--smoothness-normalize must be true or false");
+      o.loss.smoothness_normalize = FLAGS_smoothness_normalize == "true";
+    }
+    if (!FLAGS_depth_scale_normalize.empty()) {
+      if (FLAGS_depth_scale_normalize != "true" && FLAGS_depth_scale_normalize != "false")
+        throw std::invalid_argument("--depth-scale-normalize must be true or false");
+      o.loss.depth_scale_normalize = FLAGS_depth_scale_normalize == "true";
+    }
+    if (!FLAGS_depth_loss.empty()) o.loss.depth_loss = rdvo::train::ParseDepthLossKind(FLAGS_depth_loss);
+    if (!FLAGS_lr_schedule.empty()) o.lr_schedule = rdvo::train::ParseLrSchedule(FLAGS_lr_schedule);
+    if (FLAGS_warmup_steps >= 0) o.warmup_steps = FLAGS_warmup_steps;
+    if (FLAGS_lr_min_factor >= 0) o.lr_min_factor = FLAGS_lr_min_factor;
     o.loss.supervised = o.mode == rdvo::train::TrainMode::kSupervised;
     o.Check();
 
     auto cfg = rdvo::model::ModelConfig::Preset(FLAGS_config.empty() ? "tiny" : FLAGS_config);
+    TrainOptions::ApplyPresetToModel(FLAGS_preset, &cfg);
     if (!FLAGS_norm.empty()) cfg.norm = rdvo::model::ParseNormType(FLAGS_norm);
+    if (FLAGS_pose_refine_iters >= 0) cfg.pose_refine_iterations = FLAGS_pose_refine_iters;
+    if (FLAGS_depth_init >= 0) cfg.depth_init = FLAGS_depth_init;
+    if (FLAGS_pose_translation_scale > 0) cfg.pose_translation_scale = FLAGS_pose_translation_scale;
     cfg.Check();
     auto train = rdvo::train::OpenShardSource(FLAGS_data, cfg.height, cfg.width);
     std::shared_ptr<const rdvo::train::WindowSource> val;

@@ -47,7 +47,9 @@ void PrintCommandHelp(const Command& c) {
     const std::string file = Basename(f.filename);
     const bool common = file == "common_flags.cc" || f.name == "v" ||
                         (file == "shared_flags.cc" && IsSharedFlagUsedBy(f.name, c.name));
-    if (file != own && !common) continue;
+    // `rdvo bench` spreads its flags over apps/cmd_bench*.cc.
+    const bool same_command = file == own || (own.rfind("cmd_bench", 0) == 0 && file.rfind("cmd_bench", 0) == 0);
+    if (!same_command && !common) continue;
     std::string dashed = f.name;
     std::replace(dashed.begin(), dashed.end(), '_', '-');
     std::printf("  --%s (%s)\n      %s\n      default: %s\n", dashed.c_str(), f.type.c_str(),
@@ -138,7 +140,9 @@ int main(int argc, char** argv) {
   for (int i = 2; i < argc; ++i) {
     std::string a = argv[i];
     if (a.size() > 2 && a[0] == '-' && a[1] == '-') {
-      const size_t end = std::min(a.find('='), a.size());
+      // A flag name ends at '=' (or at a space: then this is the value of the previous flag, such as
+      // bench learn's --train-args "--lr 1e-3 --w-fb 0", and only its leading word is touched).
+      const size_t end = std::min({a.find('='), a.find(' '), a.size()});
       for (size_t k = 2; k < end; ++k)
         if (a[k] == '-') a[k] = '_';
     }

@@ -49,3 +49,16 @@ DEFINE_string(calib, "",
               "Calibration file (preprocess --images: KITTI calib.txt with or without P0: keys, a P_rect line or "
               "\"fx fy cx cy\"; infer: optional intrinsics of the input, 3x3 K or 3x4 P)");
 RDVO_SHARED(calib, "preprocess,infer");
+DEFINE_string(windows, "",
+              "Window sizes of the window-size ablation (eval-depth --split: e.g. 1,3,5,10,20,all, default 1,10: "
+              "single-view and multi-view; window w = the test frame preceded by w-1 frames, all = the drive up to "
+              "it; bench learn: on each run's last checkpoint, e.g. 1,3,5,10)");
+RDVO_SHARED(windows, "eval-depth,bench");
+DEFINE_int32(ranks, 2, "MPI ranks of the training (demo; bench learn: of every run, threads per rank from --threads)");
+RDVO_SHARED(ranks, "demo,bench");
+DEFINE_int32(test_frames, 0, "Frames of each held-out synthetic sequence (0 = 300)");
+RDVO_SHARED(test_frames, "demo,bench");
+DEFINE_int32(synth_height, 0, "Rendering height of the synthetic scenes (0 = demo 64, bench learn 128)");
+RDVO_SHARED(synth_height, "demo,bench");
+DEFINE_int32(synth_width, 0, "Rendering width of the synthetic scenes (0 = demo 208, bench learn 416)");
+RDVO_SHARED(synth_width, "demo,bench");

@@ -152,7 +152,11 @@ class PoseNet(nn.Module):
             y = getattr(self, "enc%d" % l)(x)
             x, s = getattr(self, "enc%d_lstm" % l)(y, None if state is None else state[l])
             nxt.append(s)
-        return self.out_conv(x).mean(dim=(2, 3)) * self.cfg["pose_scale"], nxt
+        raw = self.out_conv(x).mean(dim=(2, 3))
+        ts = self.cfg.get("pose_translation_scale", self.cfg["pose_scale"])
+        if ts == self.cfg["pose_scale"]:
+            return raw * self.cfg["pose_scale"], nxt
+        return torch.cat([raw[:, :3] * ts, raw[:, 3:] * self.cfg["pose_scale"]], 1), nxt
 
 
 def run_sequence(depth, pose, images):

@@ -1,5 +1,7 @@
 #include "eval/infer.h"
 
+#include <glog/logging.h>
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
@@ -17,6 +19,7 @@
 #include "common/atomic_file.h"
 #include "eval/depth_metrics.h"
 #include "eval/npy.h"
+#include "geometry/direct_align.h"
 #include "geometry/pose_io.h"
 #include "geometry/se3.h"
 #include "preprocess/shard.h"
@@ -230,9 +233,14 @@ torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width) {
 }
 
 StreamingInference::StreamingInference(model::DepthNet depth, model::PoseNet pose, const model::ModelConfig& config,
-                                       int reset_every)
-    : config_(config), runner_(std::move(depth), std::move(pose)), reset_every_(reset_every) {
+                                       int reset_every, std::optional<Eigen::Matrix3d> K_net)
+    : config_(config), runner_(std::move(depth), std::move(pose)), reset_every_(reset_every), K_net_(K_net) {
   if (reset_every < 0) throw std::invalid_argument("reset_every must be >= 0");
+  if (K_net_) {
+    K_tensor_ = torch::empty({1, 3, 3}, torch::kFloat32);
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) K_tensor_[0][r][c] = static_cast<float>((*K_net_)(r, c));
+  }
 }
 
 StreamingInference::Result StreamingInference::Step(const torch::Tensor& frame) {
@@ -242,11 +250,23 @@ StreamingInference::Result StreamingInference::Step(const torch::Tensor& frame) 
               frame.sizes());
   torch::NoGradGuard no_grad;
   if (reset_every_ > 0 && frames_ > 0 && frames_ % reset_every_ == 0) runner_.Reset();
+  const bool first = runner_.frames_seen() == 0;
   const auto out = runner_.Step(frame);
   Result r;
   r.inv_depth = out.inv_depth;
   r.pose_vec = out.pose_vec;
   r.T_prev_cur = PoseVecToEigen(out.pose_vec, config_.rotation);
+  if (!first && config_.pose_refine() && K_tensor_.defined()) {
+    // Frame t-1 warped into frame t with frame t's depth (as in training, geometry/direct_align.h).
+    const torch::Tensor T0 = geometry::PoseVecToMatrix(out.pose_vec.to(torch::kFloat32), config_.rotation);
+    const torch::Tensor T = geometry::RefinePoseDirect(prev_frame_, frame.to(torch::kFloat32), 1.0 / out.inv_depth.to(torch::kFloat32),
+                                                       T0.reshape({1, 4, 4}), K_tensor_, config_.PoseRefineOptions())
+                                .T_src_tgt.to(torch::kFloat64).reshape({4, 4}).contiguous();
+    for (int i = 0; i < 4; ++i)
+      for (int j = 0; j < 4; ++j) r.T_prev_cur(i, j) = T[i][j].item<double>();
+    r.refined = true;
+  }
+  prev_frame_ = frame.to(torch::kFloat32);
   T_world_cam_ = T_world_cam_ * r.T_prev_cur;  // T_world_t = T_world_{t-1} * T_{t-1}_t
   r.T_world_cam = T_world_cam_;
   ++frames_;
@@ -276,17 +296,25 @@ InferSummary RunInference(const InferOptions& options) {
   if (options.write_preview) fs::create_directories(out / "preview");
   if (options.write_npy) fs::create_directories(out / "npy");
 
-  StreamingInference stream(loaded.depth, loaded.pose, cfg, options.reset_every);
   InferSummary summary;
   std::optional<cv::Size> src_size;
+  std::unique_ptr<StreamingInference> stream;
   bool all_timestamps = true;
   double infer_seconds = 0;
   InputFrame frame;
   while ((options.max_frames == 0 || summary.frames < options.max_frames) && source->Next(&frame)) {
-    if (!src_size) src_size = frame.rgb.size();
+    if (!src_size) {
+      src_size = frame.rgb.size();
+      std::optional<Eigen::Matrix3d> K_net;
+      if (K_src) K_net = ScaleIntrinsics(*K_src, src_size->width, src_size->height, cfg.width, cfg.height);
+      if (cfg.pose_refine() && !K_net)
+        LOG(WARNING) << "rdvo infer: the model refines its poses photometrically, which needs the camera "
+                        "intrinsics: give --calib (the pose net's own poses are used)";
+      stream = std::make_unique<StreamingInference>(loaded.depth, loaded.pose, cfg, options.reset_every, K_net);
+    }
     const torch::Tensor x = FrameToTensor(frame.rgb, cfg.height, cfg.width);
     const auto t0 = std::chrono::steady_clock::now();
-    const auto r = stream.Step(x);
+    const auto r = stream->Step(x);
     infer_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const torch::Tensor xi = r.inv_depth.reshape({cfg.height, cfg.width}).to(torch::kFloat32).contiguous();
     cv::Mat inv(cfg.height, cfg.width, CV_32F);
@@ -332,6 +360,7 @@ InferSummary RunInference(const InferOptions& options) {
   info["input"] = options.input;
   info["frames"] = summary.frames;
   info["reset_every"] = options.reset_every;
+  info["pose_refinement"] = cfg.pose_refine() && K_src.has_value();
   info["timestamps_from_source"] = all_timestamps;
   info["frames_per_second"] = summary.frames_per_second;
   info["source_size"] = {src_size->width, src_size->height};

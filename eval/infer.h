@@ -50,14 +50,17 @@ torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width);
 
 class StreamingInference {
  public:
+  // K_net: intrinsics at the network resolution. The config's pose refinement (pose_refine_iterations)
+  // needs them; without them the pose net's poses are used as they are.
   StreamingInference(model::DepthNet depth, model::PoseNet pose, const model::ModelConfig& config,
-                     int reset_every = 0);
+                     int reset_every = 0, std::optional<Eigen::Matrix3d> K_net = std::nullopt);
 
   struct Result {
     torch::Tensor inv_depth;      // [1, 1, H, W] at the network resolution
     torch::Tensor pose_vec;       // [1, 6] P_{t->t-1}
-    Eigen::Matrix4d T_prev_cur;   // T_{t-1}_t
+    Eigen::Matrix4d T_prev_cur;   // T_{t-1}_t (refined when the config asks for it and K is known)
     Eigen::Matrix4d T_world_cam;  // chained
+    bool refined = false;
   };
   // frame [1, 3, H, W] at the network resolution.
   Result Step(const torch::Tensor& frame);
@@ -68,6 +71,8 @@ class StreamingInference {
   model::SequenceRunner runner_;
   int reset_every_ = 0;
   int64_t frames_ = 0;
+  std::optional<Eigen::Matrix3d> K_net_;
+  torch::Tensor K_tensor_, prev_frame_;
   Eigen::Matrix4d T_world_cam_ = Eigen::Matrix4d::Identity();
 };
 

@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <torch/torch.h>
 
+#include <cmath>
 #include <fstream>
 #include <random>
 
@@ -41,6 +42,14 @@ torch::Tensor RandomFrames(int64_t T, const model::ModelConfig& c) {
   return torch::rand({1, T, 3, c.height, c.width});
 }
 
+Eigen::Matrix4d PoseVecToEigenForTest(const torch::Tensor& pose_vec, geometry::RotationParam rotation) {
+  const torch::Tensor P = geometry::PoseVecToMatrix(pose_vec.to(torch::kFloat64), rotation).reshape({4, 4});
+  Eigen::Matrix4d out;
+  for (int a = 0; a < 4; ++a)
+    for (int b = 0; b < 4; ++b) out(a, b) = P[a][b].item<double>();
+  return out;
+}
+
 class InferTest : public ::testing::Test {
  protected:
   void SetUp() override { torch::set_num_threads(1); }
@@ -74,6 +83,59 @@ TEST_F(InferTest, StreamEqualsSequenceWithCarriedState) {
   const auto alone = fresh.Step(images.select(1, 29));
   EXPECT_GT((alone.inv_depth - ref.inv_depth.select(1, 29)).abs().max().item<double>(), 1e-4);
   EXPECT_EQ(ref.pose_vec.select(1, 0).abs().max().item<double>(), 0.0);
+}
+
+// A model whose config refines poses: with K the streamed T_{t-1}_t comes from direct alignment (here:
+// an untrained net whose depth is exactly 10 m everywhere — depth_init with a zeroed output conv — and
+// frames of a textured wall 10 m away sliding 0.5 m to the right per frame, so the refined x translation
+// is 0.5 m while the net's own is ~0); without K the net's pose is used unchanged.
+TEST_F(InferTest, PoseRefinementNeedsKAndRecoversASlidingWall) {
+  TempDir tmp("infer");
+  torch::manual_seed(3);
+  model::ModelConfig c = TinyConfig();
+  c.depth_init = 10.0;
+  c.pose_refine_iterations = 6;
+  model::DepthNet depth(c);
+  model::PoseNet pose(c);
+  {
+    torch::NoGradGuard no_grad;
+    depth->named_parameters()["out_conv.weight"].zero_();
+  }
+  model::SaveModel((tmp / "ckpt").string(), c, depth, pose);
+  auto m = model::LoadModel((tmp / "ckpt").string());
+  const double fx = 0.58 * c.width, fy = 1.92 * c.height, cx = (c.width - 1) / 2.0, cy = (c.height - 1) / 2.0;
+  Eigen::Matrix3d K;
+  K << fx, 0, cx, 0, fy, cy, 0, 0, 1;
+  const int T = 4;
+  auto frames = torch::zeros({T, 1, 3, c.height, c.width});
+  auto acc = frames.accessor<float, 5>();
+  for (int k = 0; k < T; ++k)
+    for (int v = 0; v < c.height; ++v)
+      for (int u = 0; u < c.width; ++u) {
+        // Camera k sits at x = 0.5 k; the wall point seen by pixel (u, v) is at x = 0.5 k + 10 (u - cx) / fx.
+        const double X = 0.5 * k + 10.0 * (u - cx) / fx, Y = 10.0 * (v - cy) / fy;
+        for (int ch = 0; ch < 3; ++ch)
+          acc[k][0][ch][v][u] = static_cast<float>(0.5 + 0.2 * std::sin(1.7 * X + 0.9 * ch) + 0.15 * std::sin(1.1 * Y - 0.6 * X));
+      }
+  torch::NoGradGuard ng;
+  StreamingInference with_k(m.depth, m.pose, m.config, 0, K);
+  StreamingInference without_k(m.depth, m.pose, m.config);
+  for (int k = 0; k < T; ++k) {
+    const auto a = with_k.Step(frames[k]);
+    const auto b = without_k.Step(frames[k]);
+    EXPECT_FALSE(b.refined);
+    EXPECT_LT((b.T_prev_cur - PoseVecToEigenForTest(b.pose_vec, c.rotation)).norm(), 1e-6);
+    if (k == 0) {
+      EXPECT_FALSE(a.refined);
+      EXPECT_LT((a.T_prev_cur - Eigen::Matrix4d::Identity()).norm(), 1e-9);
+      continue;
+    }
+    EXPECT_TRUE(a.refined);
+    // T_{k-1}_k maps points of camera k into camera k-1: x + 0.5.
+    EXPECT_NEAR(a.T_prev_cur(0, 3), 0.5, 0.02) << k;
+    EXPECT_LT(std::abs(a.T_prev_cur(2, 3)), 0.05) << k;
+    EXPECT_LT(std::abs(b.T_prev_cur(0, 3)), 0.05) << "the untrained net's own translation is ~0";
+  }
 }
 
 TEST_F(InferTest, ResetEveryEqualsSeparateRuns) {

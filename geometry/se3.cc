@@ -278,4 +278,20 @@ torch::Tensor PoseVecToMatrix(const torch::Tensor& pose_vec, RotationParam param
   return SE3FromRt(R, t);
 }
 
+torch::Tensor MatrixToPoseVec(const torch::Tensor& T, RotationParam param) {
+  CheckMatrix(T, 4, "MatrixToPoseVec");
+  const torch::Tensor R = SE3Rotation(T);
+  torch::Tensor r;
+  if (param == RotationParam::kEuler) {
+    auto at = [&](int i, int j) { return R.select(-2, i).select(-1, j); };
+    const torch::Tensor ry = torch::asin(at(0, 2).clamp(-1.0, 1.0));
+    const torch::Tensor rx = torch::atan2(-at(1, 2), at(2, 2));
+    const torch::Tensor rz = torch::atan2(-at(0, 1), at(0, 0));
+    r = torch::stack({rx, ry, rz}, -1);
+  } else {
+    r = SO3Log(R);
+  }
+  return torch::cat({SE3Translation(T), r}, -1);
+}
+
 }  // namespace rdvo::geometry

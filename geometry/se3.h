@@ -50,5 +50,8 @@ torch::Tensor SE3Identity(at::IntArrayRef batch_shape, const torch::TensorOption
 
 // Network pose vector [..., 6] = [t, r] -> T [..., 4, 4] (see the header comment).
 torch::Tensor PoseVecToMatrix(const torch::Tensor& pose_vec, RotationParam param);
+// Inverse of PoseVecToMatrix: T [..., 4, 4] -> [t, r] [..., 6]. Euler: ry = asin(R02) (clamped),
+// rx = atan2(-R12, R22), rz = atan2(-R01, R00) (unique for |ry| < pi/2); axis-angle: SO3Log.
+torch::Tensor MatrixToPoseVec(const torch::Tensor& T, RotationParam param);
 
 }  // namespace rdvo::geometry

@@ -292,5 +292,20 @@ TEST_F(Se3Test, GradcheckSO3LogAndSE3Log) {
   EXPECT_TRUE(Gradcheck([](const std::vector<torch::Tensor>& x) { return SE3Log(x[0]); }, {T}));
 }
 
+TEST(PoseVec, MatrixToPoseVecInvertsPoseVecToMatrix) {
+  torch::manual_seed(3);
+  const torch::Tensor v = torch::cat({torch::randn({64, 3}, torch::kFloat64) * 2.0,
+                                      (torch::rand({64, 3}, torch::kFloat64) - 0.5) * 2.4},
+                                     1);  // angles in (-1.2, 1.2) rad: inside the Euler chart
+  for (const auto param : {RotationParam::kEuler, RotationParam::kAxisAngle}) {
+    const torch::Tensor back = MatrixToPoseVec(PoseVecToMatrix(v, param), param);
+    EXPECT_LT((back - v).abs().max().item<double>(), 1e-12) << ToString(param);
+  }
+  // Independent check of the Euler convention: R = Rx(a) Ry(b) Rz(c) -> R02 = sin(b).
+  const torch::Tensor T = PoseVecToMatrix(torch::tensor({{0.0, 0.0, 0.0, 0.3, -0.2, 0.7}}, torch::kFloat64),
+                                          RotationParam::kEuler);
+  EXPECT_NEAR(T[0][0][2].item<double>(), std::sin(-0.2), 1e-15);
+}
+
 }  // namespace
 }  // namespace rdvo::geometry

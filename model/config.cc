@@ -60,6 +60,12 @@ void ModelConfig::Check() const {
   for (int k : pose_kernels)
     if (k % 2 == 0) fail("pose_kernels must be odd");
   if (!(pose_scale > 0.0)) fail("pose_scale must be > 0");
+  if (!(pose_translation_scale > 0.0)) fail("pose_translation_scale must be > 0");
+  if (!(depth_init >= 0.0) || !std::isfinite(depth_init)) fail("depth_init must be >= 0 (0 = default init)");
+  if (depth_init > 0 && !(1.0 / depth_init > inv_depth_min && 1.0 / depth_init < inv_depth_min + inv_depth_scale))
+    fail("depth_init must be a depth the output can reach: 1/depth_init in (b, a + b)");
+  if (pose_refine_iterations < 0) fail("pose_refine_iterations must be >= 0");
+  PoseRefineOptions().Check();
 }
 
 nlohmann::json ModelConfig::ToJson() const {
@@ -85,6 +91,11 @@ nlohmann::json ModelConfig::ToJson() const {
   j["pose_lstm_channels"] = pose_lstm_channels;
   j["pose_kernels"] = pose_kernels;
   j["pose_scale"] = pose_scale;
+  j["pose_translation_scale"] = pose_translation_scale;
+  j["depth_init"] = depth_init;
+  j["pose_refine_iterations"] = pose_refine_iterations;
+  j["pose_refine_huber"] = pose_refine_huber;
+  j["pose_refine_min_width"] = pose_refine_min_width;
   return j;
 }
 
@@ -95,7 +106,8 @@ ModelConfig ModelConfig::FromJson(const nlohmann::json& j) {
       "name", "height", "width", "width_mult", "rotation", "norm", "norm_groups", "bn_momentum",
       "norm_eps", "leaky_slope", "lstm_kernel", "forget_bias", "depth_enc_channels",
       "depth_dec_channels", "depth_out_channels", "inv_depth_scale", "inv_depth_min",
-      "pose_conv_channels", "pose_lstm_channels", "pose_kernels", "pose_scale"};
+      "pose_conv_channels", "pose_lstm_channels", "pose_kernels", "pose_scale", "pose_translation_scale",
+      "depth_init", "pose_refine_iterations", "pose_refine_huber", "pose_refine_min_width"};
   for (auto it = j.begin(); it != j.end(); ++it)
     if (!known.count(it.key())) throw std::invalid_argument("ModelConfig JSON: unknown key '" + it.key() + "'");
   try {
@@ -120,11 +132,25 @@ ModelConfig ModelConfig::FromJson(const nlohmann::json& j) {
     c.pose_lstm_channels = j.value("pose_lstm_channels", c.pose_lstm_channels);
     c.pose_kernels = j.value("pose_kernels", c.pose_kernels);
     c.pose_scale = j.value("pose_scale", c.pose_scale);
+    // Checkpoints written before these keys existed used the released code's 0.01 for translations too.
+    c.pose_translation_scale = j.value("pose_translation_scale", c.pose_scale);
+    c.depth_init = j.value("depth_init", c.depth_init);
+    c.pose_refine_iterations = j.value("pose_refine_iterations", c.pose_refine_iterations);
+    c.pose_refine_huber = j.value("pose_refine_huber", c.pose_refine_huber);
+    c.pose_refine_min_width = j.value("pose_refine_min_width", c.pose_refine_min_width);
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("ModelConfig JSON: wrong type: ") + e.what());
   }
   c.Check();
   return c;
+}
+
+geometry::DirectAlignOptions ModelConfig::PoseRefineOptions() const {
+  geometry::DirectAlignOptions o;
+  o.iterations = pose_refine_iterations;
+  o.huber = pose_refine_huber;
+  o.min_coarse_width = pose_refine_min_width;
+  return o;
 }
 
 std::vector<std::string> ModelConfig::PresetNames() { return {"paper", "official", "small", "tiny"}; }

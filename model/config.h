@@ -24,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "geometry/direct_align.h"
 #include "geometry/se3.h"
 
 namespace rdvo::model {
@@ -58,8 +59,24 @@ struct ModelConfig {
   std::vector<int> pose_conv_channels = {32, 64, 128, 256, 256, 256, 512};
   std::vector<int> pose_lstm_channels = {32, 64, 128, 256, 256, 256, 512};
   std::vector<int> pose_kernels = {3, 3, 3, 3, 3, 3, 3};
-  double pose_scale = 0.01;  // pose vector = 0.01 * spatial mean of the 1x1 conv
+  double pose_scale = 0.01;  // rotation = pose_scale * spatial mean of the 1x1 conv (the released code's 0.01)
+  // translation = pose_translation_scale * the same mean (0.01 in the released code). With 0.01 a
+  // metric translation of ~1 m per frame needs a raw output of ~100, which the net reaches only after
+  // hundreds of steps (BENCHMARKS.md, issue 13); the `rdvo` training preset uses 1.
+  double pose_translation_scale = 0.01;
+  // > 0: the output conv's bias starts so that the initial depth is this many metres everywhere
+  // (xi = 1 / depth_init). 0: LibTorch's default init (bias ~ 0, i.e. xi ~ a/2 + b = 5, Z ~ 0.2 m).
+  double depth_init = 0.0;
+  // Direct photometric refinement of every consecutive pose (geometry/direct_align.h) after the pose
+  // net, in training and inference: Gauss-Newton iterations per pyramid level (0 = off, the paper),
+  // its Huber threshold and the coarsest level's minimum width.
+  int pose_refine_iterations = 0;
+  double pose_refine_huber = 0.05;
+  int pose_refine_min_width = 24;
 
+  // The direct-alignment options of pose_refine_* (iterations 0 = no refinement).
+  geometry::DirectAlignOptions PoseRefineOptions() const;
+  bool pose_refine() const { return pose_refine_iterations > 0; }
   // Channel count after the width multiplier.
   int Scaled(int channels) const;
   // Throws std::invalid_argument naming the bad field.

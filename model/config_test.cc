@@ -44,6 +44,39 @@ TEST(ModelConfigTest, JsonRoundTrip) {
   EXPECT_DOUBLE_EQ(back.width_mult, 0.125);
 }
 
+TEST(ModelConfigTest, RdvoFieldsRoundTripAndOldJsonKeepsThePaperBehaviour) {
+  ModelConfig c = ModelConfig::Preset("tiny");
+  c.pose_translation_scale = 1.0;
+  c.depth_init = 10.0;
+  c.pose_refine_iterations = 5;
+  c.pose_refine_huber = 0.1;
+  c.pose_refine_min_width = 16;
+  const ModelConfig back = ModelConfig::FromJson(c.ToJson());
+  EXPECT_TRUE(back == c);
+  EXPECT_TRUE(back.pose_refine());
+  EXPECT_EQ(back.PoseRefineOptions().iterations, 5);
+  EXPECT_DOUBLE_EQ(back.PoseRefineOptions().huber, 0.1);
+  EXPECT_EQ(back.PoseRefineOptions().min_coarse_width, 16);
+  // A checkpoint's config.json from before these keys: translations scaled like rotations, no refinement.
+  nlohmann::json old = ModelConfig::Preset("tiny").ToJson();
+  old["pose_scale"] = 0.02;
+  for (const char* k : {"pose_translation_scale", "depth_init", "pose_refine_iterations", "pose_refine_huber",
+                        "pose_refine_min_width"})
+    old.erase(k);
+  const ModelConfig o = ModelConfig::FromJson(old);
+  EXPECT_DOUBLE_EQ(o.pose_translation_scale, 0.02);
+  EXPECT_DOUBLE_EQ(o.depth_init, 0.0);
+  EXPECT_FALSE(o.pose_refine());
+  // depth_init must be reachable by xi = a * sigmoid + b: (b, a + b) = (0.01, 10.01) -> Z in (0.0999, 100).
+  c.depth_init = 150;
+  EXPECT_THROW(c.Check(), std::invalid_argument);
+  c.depth_init = -1;
+  EXPECT_THROW(c.Check(), std::invalid_argument);
+  c.depth_init = 10;
+  c.pose_refine_iterations = -1;
+  EXPECT_THROW(c.Check(), std::invalid_argument);
+}
+
 TEST(ModelConfigTest, CheckRejectsBadValues) {
   ModelConfig c;
   c.width_mult = 0;

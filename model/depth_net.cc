@@ -1,5 +1,6 @@
 #include "model/depth_net.h"
 
+#include <cmath>
 #include <string>
 
 namespace rdvo::model {
@@ -33,6 +34,12 @@ DepthNetImpl::DepthNetImpl(const DepthNetOptions& options) : config_(options.con
   const int64_t out_ch = c.Scaled(c.depth_out_channels);
   out_up_ = register_module("out_up", ConvNormAct(block(in, out_ch, true)));
   out_conv_ = register_module("out_conv", torch::nn::Conv2d(torch::nn::Conv2dOptions(out_ch, 1, 3).padding(1)));
+  if (c.depth_init > 0) {
+    // xi = a * sigmoid(y) + b = 1 / depth_init at y = bias: bias = logit((1 / depth_init - b) / a).
+    const double s = (1.0 / c.depth_init - c.inv_depth_min) / c.inv_depth_scale;
+    torch::NoGradGuard no_grad;
+    out_conv_->bias.fill_(std::log(s / (1.0 - s)));
+  }
 }
 
 std::pair<torch::Tensor, DepthState> DepthNetImpl::forward(const torch::Tensor& frame, const DepthState& state) {

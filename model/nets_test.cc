@@ -39,6 +39,33 @@ void ExpectValidOutputs(const ModelConfig& c, const SequenceOutput& out, int64_t
   if (T > 1) EXPECT_GT(out.pose_vec.select(1, 1).abs().sum().item<double>(), 0.0) << c.name;
 }
 
+TEST_F(NetsTest, DepthInitAndTranslationScale) {
+  ModelConfig c = ModelConfig::Preset("tiny");
+  c.depth_init = 10.0;
+  DepthNet depth(c);
+  depth->eval();
+  torch::NoGradGuard no_grad;
+  // The output conv's weights are small at initialisation, so every pixel starts near the chosen depth
+  // (LibTorch's default bias would give xi ~ 5, i.e. 0.2 m).
+  const auto xi = depth->forward(torch::rand({2, 3, c.height, c.width})).first;
+  const auto z = 1.0 / xi;
+  EXPECT_NEAR(z.median().item<double>(), 10.0, 2.5);
+  const double inside = ((z > 4.0).logical_and(z < 25.0)).to(torch::kDouble).mean().item<double>();
+  EXPECT_GT(inside, 0.9) << "share of pixels starting between 4 and 25 m";
+  // Translation and rotation scales act on their own halves of the same raw output.
+  ModelConfig a = ModelConfig::Preset("tiny"), b = a;
+  b.pose_translation_scale = 1.0;
+  torch::manual_seed(4);
+  PoseNet pa(a);
+  torch::manual_seed(4);
+  PoseNet pb(b);
+  const auto f = torch::rand({1, 3, a.height, a.width});
+  const auto d = torch::rand({1, 1, a.height, a.width});
+  const auto va = pa->forward(f, d).first, vb = pb->forward(f, d).first;
+  EXPECT_TRUE(torch::allclose(vb.narrow(1, 0, 3), va.narrow(1, 0, 3) * 100.0, 1e-5, 1e-7));
+  EXPECT_TRUE(torch::equal(vb.narrow(1, 3, 3), va.narrow(1, 3, 3)));
+}
+
 TEST_F(NetsTest, ShapesForEveryConfigAndSize) {
   const std::vector<std::pair<int, int>> sizes = {{128, 416}, {64, 208}, {32, 104}, {120, 400}, {37, 101}};
   for (const auto& preset : ModelConfig::PresetNames()) {

@@ -41,7 +41,12 @@ std::pair<torch::Tensor, PoseState> PoseNetImpl::forward(const torch::Tensor& fr
     next.levels.push_back(std::move(s));
     x = h;
   }
-  torch::Tensor pose_vec = out_conv_->forward(x).mean({2, 3}) * config_.pose_scale;
+  const torch::Tensor raw = out_conv_->forward(x).mean({2, 3});
+  torch::Tensor pose_vec = config_.pose_translation_scale == config_.pose_scale
+                               ? raw * config_.pose_scale
+                               : torch::cat({raw.narrow(1, 0, 3) * config_.pose_translation_scale,
+                                             raw.narrow(1, 3, 3) * config_.pose_scale},
+                                            1);
   return {pose_vec, std::move(next)};
 }
 

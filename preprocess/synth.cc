@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <limits>
 #include <random>
+#include <thread>
 #include <stdexcept>
 
 namespace rdvo::preprocess {
@@ -292,6 +293,8 @@ void SynthOptions::Check() const {
   if (height < 8 || width < 8) fail("height and width must be >= 8");
   if (sequences < 1 || sequences > 100) fail("sequences must be in [1, 100]");
   if (!(speed >= 0) || !(speed <= 60)) fail("speed must be in [0, 60] m/s");
+  if (!(speed_spread >= 0 && speed_spread < 1)) fail("speed_spread must be in [0, 1)");
+  if (!(speed_jitter >= 0 && speed_jitter < 1)) fail("speed_jitter must be in [0, 1)");
   if (!(fps > 0)) fail("fps must be > 0");
   if (stop_every_frames < 1) fail("stop_every_frames must be >= 1");
   if (!(stop_ramp_s > 0) || !(stop_duration_s >= 0)) fail("stop_ramp_s must be > 0 and stop_duration_s >= 0");
@@ -301,6 +304,7 @@ void SynthOptions::Check() const {
   if (!(road_half_width > 1)) fail("road_half_width must be > 1 m");
   if (!(max_depth > 1)) fail("max_depth must be > 1 m");
   if (png_compression < 0 || png_compression > 9) fail("png_compression must be in [0, 9]");
+  if (jobs < 1 || jobs > 64) fail("jobs must be in [1, 64]");
 }
 
 SynthScene::SynthScene(const SynthOptions& options, uint64_t seed) : options_(options), seed_(seed) {
@@ -318,14 +322,27 @@ SynthScene::SynthScene(const SynthOptions& options, uint64_t seed) : options_(op
     for (int k = 0; k < count; ++k) stop_centres.push_back((k + 0.5) * n / count / options_.fps);
   }
   const double R = options_.stop_ramp_s, D = options_.stop_duration_s;
+  // Speed variety: its own generator, so that sequences rendered without it keep their paths.
+  double cruise = options_.speed, jitter_amp[2] = {0, 0}, jitter_period[2] = {1, 1}, jitter_phase[2] = {0, 0};
+  if (options_.speed_spread > 0 || options_.speed_jitter > 0) {
+    Rng speed_rng(seed ^ 0x5BEED5BEED5Bull);
+    cruise *= speed_rng.Uniform(1 - options_.speed_spread, 1 + options_.speed_spread);
+    for (int k = 0; k < 2; ++k) {
+      jitter_amp[k] = 0.5 * options_.speed_jitter;
+      jitter_period[k] = speed_rng.Uniform(4, 12);
+      jitter_phase[k] = speed_rng.Uniform(0, 2 * kPi);
+    }
+  }
   auto gain = [&](double t) {
-    double g = 1;
+    double g = 1;  // the stop profile: 0 while standing, cosine ramps around it
     for (double c : stop_centres) {
       const double a = std::abs(t - c);
       if (a <= D / 2) g = 0;
       else if (a < D / 2 + R) g = std::min(g, 0.5 * (1 - std::cos(kPi * (a - D / 2) / R)));
     }
-    return g;
+    double j = 1;  // times the smooth speed variation (exactly 1 without speed_jitter)
+    for (int k = 0; k < 2; ++k) j += jitter_amp[k] * std::sin(2 * kPi * t / jitter_period[k] + jitter_phase[k]);
+    return g * j;
   };
   std::vector<double> arc(n);
   {
@@ -335,7 +352,7 @@ SynthScene::SynthScene(const SynthOptions& options, uint64_t seed) : options_(op
       const double t_i = i / options_.fps;
       while (t < t_i - 1e-12) {
         const double h = std::min(dt, t_i - t);
-        s += options_.speed * gain(t + 0.5 * h) * h;
+        s += cruise * gain(t + 0.5 * h) * h;
         t += h;
       }
       arc[i] = s;
@@ -565,6 +582,35 @@ cv::Mat DepthToUint16(const cv::Mat& depth_m) {
   return out;
 }
 
+nlohmann::json SynthOptionsJson(const SynthOptions& o) {
+  nlohmann::json j;
+  j["generator"] = "rdvo synth";
+  j["frames"] = o.frames;
+  j["height"] = o.height;
+  j["width"] = o.width;
+  j["seed"] = o.seed;
+  j["sequences"] = o.sequences;
+  j["speed"] = o.speed;
+  j["speed_spread"] = o.speed_spread;
+  j["speed_jitter"] = o.speed_jitter;
+  j["fps"] = o.fps;
+  j["stops"] = o.stops;
+  j["stop_every_frames"] = o.stop_every_frames;
+  j["stop_ramp_s"] = o.stop_ramp_s;
+  j["stop_duration_s"] = o.stop_duration_s;
+  j["turns"] = o.turns;
+  j["turn_length"] = o.turn_length;
+  j["turn_spacing"] = o.turn_spacing;
+  j["fx_over_width"] = o.fx_over_width;
+  j["fy_over_height"] = o.fy_over_height;
+  j["camera_height"] = o.camera_height;
+  j["road_half_width"] = o.road_half_width;
+  j["stereo_baseline"] = o.stereo_baseline;
+  j["max_depth"] = o.max_depth;
+  j["png_compression"] = o.png_compression;
+  return j;
+}
+
 void SynthesiseScene(const SynthOptions& options, const std::string& out_dir) {
   options.Check();
   const fs::path root(out_dir);
@@ -580,15 +626,30 @@ void SynthesiseScene(const SynthOptions& options, const std::string& out_dir) {
       if (ec) throw std::runtime_error("synth: cannot create " + (seq / sub).string() + ": " + ec.message());
     }
     const SynthScene scene(options, options.seed + static_cast<uint64_t>(k));
-    for (int i = 0; i < scene.num_frames(); ++i) {
-      cv::Mat rgb, depth, bgr;
-      scene.Render(i, &rgb, &depth);
-      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-      char file[32];
-      std::snprintf(file, sizeof(file), "%06d.png", i);
-      WritePngAtomic(seq / "image_2" / file, bgr, options.png_compression);
-      WritePngAtomic(seq / "depth" / file, DepthToUint16(depth), options.png_compression);
-    }
+    // Frames are independent (Render is thread-safe): `jobs` threads take frames i = j, j + jobs, ...
+    // Each writes its own files, so the output does not depend on the thread count.
+    std::vector<std::string> errors(options.jobs);
+    auto render = [&](int j) {
+      try {
+        for (int i = j; i < scene.num_frames(); i += options.jobs) {
+          cv::Mat rgb, depth, bgr;
+          scene.Render(i, &rgb, &depth);
+          cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+          char file[32];
+          std::snprintf(file, sizeof(file), "%06d.png", i);
+          WritePngAtomic(seq / "image_2" / file, bgr, options.png_compression);
+          WritePngAtomic(seq / "depth" / file, DepthToUint16(depth), options.png_compression);
+        }
+      } catch (const std::exception& e) {
+        errors[j] = e.what();
+      }
+    };
+    std::vector<std::thread> pool;
+    for (int j = 1; j < options.jobs; ++j) pool.emplace_back(render, j);
+    render(0);
+    for (auto& t : pool) t.join();
+    for (const auto& e : errors)
+      if (!e.empty()) throw std::runtime_error(e);
     const Eigen::Matrix3d& K = scene.K();
     const double b = -K(0, 0) * options.stereo_baseline;
     WriteTextAtomic(seq / "calib.txt", FormatP("P0", K, 0) + FormatP("P1", K, b) + FormatP("P2", K, 0) + FormatP("P3", K, b));
@@ -605,19 +666,7 @@ void SynthesiseScene(const SynthOptions& options, const std::string& out_dir) {
     WriteTextAtomic(seq / "times.txt", times);
     WriteTextAtomic(root / "poses" / (std::string(name) + ".txt"), poses);
   }
-  nlohmann::json j;
-  j["generator"] = "rdvo synth";
-  j["frames"] = options.frames;
-  j["height"] = options.height;
-  j["width"] = options.width;
-  j["seed"] = options.seed;
-  j["sequences"] = options.sequences;
-  j["speed"] = options.speed;
-  j["fps"] = options.fps;
-  j["stops"] = options.stops;
-  j["turns"] = options.turns;
-  j["max_depth"] = options.max_depth;
-  WriteTextAtomic(root / "synth.json", j.dump(2) + "\n");
+  WriteTextAtomic(root / "synth.json", SynthOptionsJson(options).dump(2) + "\n");
 }
 
 }  // namespace rdvo::preprocess

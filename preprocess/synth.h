@@ -35,6 +35,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/StdVector>
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
 #include <cstdint>
@@ -49,7 +50,12 @@ struct SynthOptions {
   int width = 416;
   uint64_t seed = 0;
   int sequences = 1;           // sequences NN = 00 .. sequences-1, seed + k each
-  double speed = 10.0;         // m/s when driving
+  double speed = 10.0;         // m/s when driving (the mean cruise speed, see speed_spread)
+  // Speed variety (0 = every sequence drives at exactly `speed`): each sequence's cruise speed is
+  // speed * U(1 - speed_spread, 1 + speed_spread) (seeded), and within a sequence the speed varies
+  // smoothly by +-speed_jitter (relative) as a sum of two seeded sinusoids with periods of 4-12 s.
+  double speed_spread = 0.0;   // in [0, 1)
+  double speed_jitter = 0.0;   // in [0, 1)
   double fps = 10.0;           // frames per second
   bool stops = false;          // stand still once per stop_every_frames
   int stop_every_frames = 100; // the stop is centred in each block of this many frames
@@ -66,6 +72,7 @@ struct SynthOptions {
   double stereo_baseline = 0.54;  // only used for P1/P3 in calib.txt
   double max_depth = 200.0;       // farther hits are sky (depth 0)
   int png_compression = 1;        // cv::IMWRITE_PNG_COMPRESSION (0..9)
+  int jobs = 1;                   // rendering threads (the output does not depend on it)
 
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
@@ -111,6 +118,9 @@ class SynthScene {
 
 // Converts a CV_32F depth map (metres, 0 = none) to the uint16 PNG convention (round(256 Z), 0 = none).
 cv::Mat DepthToUint16(const cv::Mat& depth_m);
+
+// Every option that changes the output (what synth.json holds).
+nlohmann::json SynthOptionsJson(const SynthOptions& options);
 
 // Writes options.sequences sequences in the KITTI odometry layout under out_dir (see the header
 // comment); creates out_dir. Throws std::runtime_error naming the file on I/O failure.

@@ -7,6 +7,7 @@
 
 #include <Eigen/Dense>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -314,7 +315,9 @@ TEST_F(SynthTest, DeterministicPerSeed) {
   options.stops = true;
   options.turns = true;
   SynthesiseScene(options, a.path().string());
+  options.jobs = 3;  // the thread count must not change a byte
   SynthesiseScene(options, b.path().string());
+  options.jobs = 1;
   options.seed = 1;
   SynthesiseScene(options, c.path().string());
   auto bytes = [](const fs::path& p) {
@@ -337,6 +340,53 @@ TEST_F(SynthTest, DeterministicPerSeed) {
   // No temporary files left behind.
   for (const auto& entry : fs::recursive_directory_iterator(a.path()))
     EXPECT_EQ(entry.path().string().find(".tmp"), std::string::npos) << entry.path();
+}
+
+// Speed variety: each seed cruises at its own speed inside speed * [1 - spread, 1 + spread], and within
+// a sequence the per-frame distance varies by about +-jitter; without either option the paths are the
+// ones rendered before the options existed (the same generator draws).
+TEST_F(SynthTest, SpeedSpreadAndJitter) {
+  SynthOptions o;
+  o.frames = 200;
+  o.height = 16;
+  o.width = 48;
+  auto steps = [](const SynthScene& s) {
+    std::vector<double> d;
+    for (int i = 1; i < s.num_frames(); ++i)
+      d.push_back((s.T_world_cam()[i].topRightCorner<3, 1>() - s.T_world_cam()[i - 1].topRightCorner<3, 1>()).norm());
+    return d;
+  };
+  auto mean = [](const std::vector<double>& v) {
+    double m = 0;
+    for (double x : v) m += x;
+    return m / v.size();
+  };
+  const SynthScene plain(o, 5);
+  // 10 m/s at 10 Hz: 1 m of arc length per frame (the camera's few-cm bob makes the chord differ by < 1e-3).
+  for (double d : steps(plain)) EXPECT_NEAR(d, 1.0, 1e-3);
+  o.speed_spread = 0.5;
+  std::vector<double> means;
+  for (uint64_t seed = 0; seed < 12; ++seed) {
+    const auto d = steps(SynthScene(o, seed));
+    means.push_back(mean(d));
+    EXPECT_GE(means.back(), 0.5 - 1e-9);
+    EXPECT_LE(means.back(), 1.5 + 1e-9);
+    for (double x : d) EXPECT_NEAR(x, means.back(), 2e-3) << "no jitter: constant within a sequence";
+  }
+  const double lo = *std::min_element(means.begin(), means.end());
+  const double hi = *std::max_element(means.begin(), means.end());
+  EXPECT_GT(hi - lo, 0.4) << "12 seeds should cover much of [0.5, 1.5]";
+  o.speed_spread = 0;
+  o.speed_jitter = 0.3;
+  const auto d = steps(SynthScene(o, 5));
+  const double dmin = *std::min_element(d.begin(), d.end()), dmax = *std::max_element(d.begin(), d.end());
+  EXPECT_GT(dmax - dmin, 0.2);
+  EXPECT_GE(dmin, 0.7 - 2e-3);
+  EXPECT_LE(dmax, 1.3 + 2e-3);
+  // The path (turns, scene) is the same: only the arc-length sampling changed.
+  EXPECT_EQ(SynthScene(o, 5).boxes().size(), plain.boxes().size());
+  o.speed_jitter = 1.0;
+  EXPECT_THROW(o.Check(), std::invalid_argument);
 }
 
 TEST_F(SynthTest, TextureHasDetail) {

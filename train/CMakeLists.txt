@@ -16,7 +16,7 @@ set(RDVO_TRAIN_FULL OFF)
 if(TARGET rdvo_model)
   set(RDVO_TRAIN_FULL ON)
 else()
-  list(FILTER RDVO_TRAIN_SOURCES EXCLUDE REGEX ".*/(trainer|inspect|shard_source_stub)\\.cc$")
+  list(FILTER RDVO_TRAIN_SOURCES EXCLUDE REGEX ".*/(trainer|train_options|inspect|shard_source_stub)\\.cc$")
 endif()
 if(NOT TARGET rdvo_pipeline OR NOT TARGET rdvo_model)
   list(FILTER RDVO_TRAIN_SOURCES EXCLUDE REGEX ".*/shard_source\\.cc$")
@@ -70,8 +70,8 @@ rdvo_add_mpi_test(train_comm_mpi_test SOURCES comm_mpi_test.cc LIBS rdvo_train T
 if(RDVO_TRAIN_FULL)
   rdvo_add_test(train_losses_test SOURCES losses_test.cc TORCH LIBS rdvo_train rdvo_train_testing
     LABELS train TIMEOUT 120)
-  rdvo_add_test(train_learning_test SOURCES learning_test.cc TORCH LIBS rdvo_train rdvo_train_testing
-    LABELS "train;slow" TIMEOUT 600)
+  rdvo_add_test(train_train_options_test SOURCES train_options_test.cc TORCH LIBS rdvo_train
+    LABELS train TIMEOUT 60)
   rdvo_add_test(train_trainer_test SOURCES trainer_test.cc TORCH LIBS rdvo_train rdvo_train_testing
     LABELS train TIMEOUT 400)
   # Benchmark (not a test): bench/train.sh runs it under mpirun -np 1 and 2.

@@ -55,6 +55,22 @@ PhotometricKind ParsePhotometricKind(const std::string& name) {
 
 std::string ToString(PhotometricKind kind) { return kind == PhotometricKind::kL1 ? "l1" : "ssim"; }
 
+ReprojectionReduction ParseReprojectionReduction(const std::string& name) {
+  if (name == "image") return ReprojectionReduction::kImage;
+  if (name == "valid") return ReprojectionReduction::kValid;
+  throw std::invalid_argument("unknown reprojection reduction '" + name + "' (expected image | valid)");
+}
+
+std::string ToString(ReprojectionReduction r) { return r == ReprojectionReduction::kImage ? "image" : "valid"; }
+
+DepthLossKind ParseDepthLossKind(const std::string& name) {
+  if (name == "inverse-l1") return DepthLossKind::kInverseL1;
+  if (name == "log-l1") return DepthLossKind::kLogL1;
+  throw std::invalid_argument("unknown depth loss '" + name + "' (expected inverse-l1 | log-l1)");
+}
+
+std::string ToString(DepthLossKind kind) { return kind == DepthLossKind::kInverseL1 ? "inverse-l1" : "log-l1"; }
+
 void ReprojectionOptions::Check() const {
   if (!(ssim_alpha >= 0.0 && ssim_alpha <= 1.0))
     throw std::invalid_argument("ReprojectionOptions: ssim_alpha must be in [0, 1], got " +
@@ -68,7 +84,8 @@ void ReprojectionOptions::Check() const {
 void LossWeights::Check() const {
   const std::pair<const char*, double> all[] = {{"reprojection", reprojection}, {"mask_reg", mask_reg},
                                                 {"fb_consistency", fb_consistency}, {"smoothness", smoothness},
-                                                {"depth_l1", depth_l1}, {"grad_similarity", grad_similarity}};
+                                                {"depth_l1", depth_l1}, {"grad_similarity", grad_similarity},
+                                                {"pose_distill", pose_distill}};
   for (const auto& [name, w] : all)
     if (!(w >= 0.0) || !std::isfinite(w))
       throw std::invalid_argument(std::string("LossWeights: weight '") + name + "' must be finite and >= 0, got " +
@@ -132,7 +149,9 @@ ReprojectionResult MultiViewReprojection(const torch::Tensor& images, const torc
   const auto warp = geometry::InverseWarp(I_src, Z_tgt, T_src_tgt, Tile(K, P), options.min_depth);
   const auto rho = PhotometricMap(I_tgt, warp.warped, options.photometric, options.ssim_alpha);
   const auto omega = warp.mask.to(rho.dtype());
-  const auto per_pair = PerSampleMean(omega * rho).reshape({P, B});          // mean_Omega(omega * rho)
+  const auto per_pair = (options.reduction == ReprojectionReduction::kImage ? PerSampleMean(omega * rho)
+                                                                             : PerSampleMaskedMean(rho, omega))
+                            .reshape({P, B});  // mean_Omega(omega * rho), or over the valid pixels
   const auto per_pair_out = PerSampleMean(1.0 - omega).reshape({P, B});      // mean_Omega(1 - omega)
   const auto w = torch::tensor(weight, rho.options()).reshape({P, 1});
 
@@ -197,13 +216,21 @@ torch::Tensor FlowConsistency(const torch::Tensor& inv_depth_fw, const torch::Te
   return 0.5 * (e1 + e2).mean(0).mean();
 }
 
-torch::Tensor SequenceSmoothness(const torch::Tensor& inv_depth, const torch::Tensor& images) {
+torch::Tensor NormalizeWindowInverseDepth(const torch::Tensor& inv_depth, double mean) {
+  CheckSequence(inv_depth, 1, "inv_depth");
+  TORCH_CHECK(mean > 0, "NormalizeWindowInverseDepth: mean must be > 0, got ", mean);
+  return inv_depth * (mean / inv_depth.mean({1, 2, 3, 4}, /*keepdim=*/true).clamp_min(1e-12));
+}
+
+torch::Tensor SequenceSmoothness(const torch::Tensor& inv_depth, const torch::Tensor& images, bool normalize) {
   CheckSequence(inv_depth, 1, "inv_depth");
   CheckSequence(images, 3, "images");
   const int64_t B = images.size(0), N = images.size(1), H = images.size(3), W = images.size(4);
   TORCH_CHECK(inv_depth.size(0) == B && inv_depth.size(1) == N && inv_depth.size(3) == H && inv_depth.size(4) == W,
               "inv_depth ", inv_depth.sizes(), " does not match images ", images.sizes());
-  return geometry::EdgeAwareSmoothness(inv_depth.reshape({B * N, 1, H, W}), images.reshape({B * N, 3, H, W}));
+  auto xi = inv_depth.reshape({B * N, 1, H, W});
+  if (normalize) xi = xi / xi.mean({1, 2, 3}, /*keepdim=*/true).clamp_min(1e-12);
+  return geometry::EdgeAwareSmoothness(xi, images.reshape({B * N, 3, H, W}));
 }
 
 namespace {
@@ -224,9 +251,20 @@ torch::Tensor InverseDepthL1(const torch::Tensor& inv_depth, const torch::Tensor
   return PerSampleMaskedMean((inv_depth - inv_gt).abs(), valid).mean();
 }
 
-torch::Tensor GradientSimilarity(const torch::Tensor& inv_depth, const torch::Tensor& gt_depth,
-                                 const std::vector<int>& spacings) {
+torch::Tensor LogDepthL1(const torch::Tensor& inv_depth, const torch::Tensor& gt_depth) {
   const auto [inv_gt, valid] = GtInverse(inv_depth, gt_depth);
+  const auto log_gt = torch::log(torch::where(valid > 0, inv_gt, torch::ones_like(inv_gt)));
+  return PerSampleMaskedMean((torch::log(inv_depth) - log_gt).abs(), valid).mean();
+}
+
+torch::Tensor GradientSimilarity(const torch::Tensor& inv_depth, const torch::Tensor& gt_depth,
+                                 const std::vector<int>& spacings, DepthLossKind kind) {
+  auto [inv_gt_raw, valid] = GtInverse(inv_depth, gt_depth);
+  torch::Tensor pred = inv_depth, inv_gt = inv_gt_raw;
+  if (kind == DepthLossKind::kLogL1) {
+    pred = torch::log(inv_depth);
+    inv_gt = torch::log(torch::where(valid > 0, inv_gt_raw, torch::ones_like(inv_gt_raw)));
+  }
   TORCH_CHECK(!spacings.empty(), "GradientSimilarity needs at least one spacing");
   const int64_t H = inv_depth.size(3), W = inv_depth.size(4);
   torch::Tensor sum = torch::zeros({}, inv_depth.options());
@@ -238,7 +276,7 @@ torch::Tensor GradientSimilarity(const torch::Tensor& inv_depth, const torch::Te
       if (h >= len) continue;
       auto diff = [&](const torch::Tensor& x) { return x.narrow(axis, h, len - h) - x.narrow(axis, 0, len - h); };
       const auto m = valid.narrow(axis, h, len - h) * valid.narrow(axis, 0, len - h);
-      sum = sum + PerSampleMaskedMean((diff(inv_depth) - diff(inv_gt)).abs(), m).mean();
+      sum = sum + PerSampleMaskedMean((diff(pred) - diff(inv_gt)).abs(), m).mean();
       ++terms;
     }
   }
@@ -258,16 +296,28 @@ LossTerms ComputeLosses(const torch::Tensor& images_fw, const torch::Tensor& inv
   const auto xi2 = torch::cat({inv_depth_fw, inv_depth_bw}, 0);
   const auto P2 = torch::cat({P_rel_fw, P_rel_bw}, 0);
   const auto K2 = torch::cat({K, K}, 0);
-  const auto rep = MultiViewReprojection(images2, xi2, P2, K2, options.reprojection);
-  const auto& w = options.weights;
-
+  LossWeights w = options.weights;
+  if (options.supervised && !options.supervised_photometric) w.reprojection = w.mask_reg = w.fb_consistency = 0;
   LossTerms out;
-  const auto reprojection = 2.0 * rep.loss;  // L_fw + L_bw
-  const auto mask_reg = 2.0 * rep.mask_reg;
-  torch::Tensor total = w.reprojection * reprojection + w.mask_reg * mask_reg;
-  out.terms["reprojection"] = reprojection.detach();
-  out.terms["mask_reg"] = mask_reg.detach();
-  out.terms["photometric"] = rep.consecutive_photometric.detach();
+  torch::Tensor total;
+  if (w.reprojection > 0 || w.mask_reg > 0) {
+    const auto rep = MultiViewReprojection(images2, xi2, P2, K2, options.reprojection);
+    const auto reprojection = 2.0 * rep.loss;  // L_fw + L_bw
+    const auto mask_reg = 2.0 * rep.mask_reg;
+    total = w.reprojection * reprojection + w.mask_reg * mask_reg;
+    out.terms["reprojection"] = reprojection.detach();
+    out.terms["mask_reg"] = mask_reg.detach();
+    out.terms["photometric"] = rep.consecutive_photometric.detach();
+  } else {
+    // Neither term is trained (e.g. supervised `rdvo`): only the consecutive-view photometric error is
+    // computed, without gradient, as the number to monitor.
+    torch::NoGradGuard no_grad;
+    ReprojectionOptions consecutive = options.reprojection;
+    consecutive.multi_view = false;
+    out.terms["photometric"] =
+        MultiViewReprojection(images2, xi2.detach(), P2.detach(), K2, consecutive).consecutive_photometric;
+    total = torch::zeros({}, xi2.options());
+  }
   if (w.fb_consistency > 0) {
     const auto fb = FlowConsistency(inv_depth_fw, P_rel_fw, inv_depth_bw, P_rel_bw, K,
                                     options.reprojection.min_depth);
@@ -277,16 +327,16 @@ LossTerms ComputeLosses(const torch::Tensor& images_fw, const torch::Tensor& inv
   if (options.supervised) {
     TORCH_CHECK(gt_depth.defined(), "supervised training needs ground-truth depth for every window");
     const auto gt2 = torch::cat({gt_depth, gt_depth.flip({1})}, 0);
-    const auto l1 = InverseDepthL1(xi2, gt2);
+    const auto l1 = options.depth_loss == DepthLossKind::kLogL1 ? LogDepthL1(xi2, gt2) : InverseDepthL1(xi2, gt2);
     total = total + w.depth_l1 * l1;
     out.terms["depth_l1"] = l1.detach();
     if (w.grad_similarity > 0) {
-      const auto gs = GradientSimilarity(xi2, gt2, options.grad_similarity_spacings);
+      const auto gs = GradientSimilarity(xi2, gt2, options.grad_similarity_spacings, options.depth_loss);
       total = total + w.grad_similarity * gs;
       out.terms["grad_similarity"] = gs.detach();
     }
   } else if (w.smoothness > 0) {
-    const auto sm = SequenceSmoothness(xi2, images2);
+    const auto sm = SequenceSmoothness(xi2, images2, options.smoothness_normalize);
     total = total + w.smoothness * sm;
     out.terms["smoothness"] = sm.detach();
   }

@@ -25,8 +25,26 @@ enum class PhotometricKind {
 PhotometricKind ParsePhotometricKind(const std::string& name);  // "l1" | "ssim"
 std::string ToString(PhotometricKind kind);
 
+// The supervised depth term's error: the paper's and the released code's L1 on inverse depth, or L1 on
+// log depth (the `rdvo` preset): |log Z - log Z_gt| is the relative error that AbsRel and delta measure,
+// while the inverse-depth L1 of a pixel 40 m away is ~100x smaller than that of one 4 m away with the
+// same relative error (measured: BENCHMARKS.md, issue 13).
+enum class DepthLossKind { kInverseL1, kLogL1 };
+DepthLossKind ParseDepthLossKind(const std::string& name);  // "inverse-l1" | "log-l1"
+std::string ToString(DepthLossKind kind);
+
+// How a pair's photometric error map is reduced: kImage = mean over the whole image of omega * rho (the
+// paper's sum over Omega with the mask inside); kValid = mean over the valid pixels only (the released
+// code's sum(omega * rho) / count_nonzero(omega)). With kValid, a depth that warps every pixel out of view
+// has zero loss; the released code's mask regulariser had a gradient (TF's bilinear weights) to stop that,
+// rdvo's has none, and the trivial solution is reached (issue 13: supervised `rdvo` AbsRel 0.65-0.79).
+enum class ReprojectionReduction { kImage, kValid };
+ReprojectionReduction ParseReprojectionReduction(const std::string& name);  // "image" | "valid"
+std::string ToString(ReprojectionReduction r);
+
 struct ReprojectionOptions {
   PhotometricKind photometric = PhotometricKind::kL1;
+  ReprojectionReduction reduction = ReprojectionReduction::kImage;
   double ssim_alpha = 0.85;
   geometry::ViewWeightScheme view_weights = geometry::ViewWeightScheme::kPaper;
   // Weight of the i == t term (the released code's "self-warp", 0.1). 0 disables it.
@@ -71,18 +89,28 @@ torch::Tensor FlowConsistency(const torch::Tensor& inv_depth_fw, const torch::Te
                               const torch::Tensor& K, double min_depth = 1e-3);
 
 // Edge-aware smoothness of inverse depth (geometry::EdgeAwareSmoothness), mean over frames. Scalar.
-torch::Tensor SequenceSmoothness(const torch::Tensor& inv_depth, const torch::Tensor& images);
+// normalize: of xi / mean(xi) per image (monodepth2's mean-normalised disparity) instead of xi. The paper's
+// unnormalised form falls when every depth grows, and in unsupervised training (where the scale is free)
+// it drove the depth to the output's 100 m ceiling (issue 13: median 70 m for a 11 m scene, AbsRel 0.27).
+torch::Tensor SequenceSmoothness(const torch::Tensor& inv_depth, const torch::Tensor& images, bool normalize = false);
+
+// inv_depth [B, T, 1, H, W] * (mean / its mean over each window's T x H x W values), differentiable.
+torch::Tensor NormalizeWindowInverseDepth(const torch::Tensor& inv_depth, double mean = 0.1);
 
 // Supervised inverse-depth L1 on valid pixels: per sample sum(valid * |xi - 1/Z_gt|) / max(1, #valid),
 // mean over samples. gt_depth [B, N, 1, H, W] metres, 0 = missing. Scalar.
 torch::Tensor InverseDepthL1(const torch::Tensor& inv_depth, const torch::Tensor& gt_depth);
+// The same reduction of |log(xi) - log(1/Z_gt)| = |log Z - log Z_gt|. Scalar.
+torch::Tensor LogDepthL1(const torch::Tensor& inv_depth, const torch::Tensor& gt_depth);
 
 // Gradient-similarity of inverse depth (the released code's supervised term that replaces
 // smoothness): for each spacing h, |(xi(p+h) - xi(p)) - (xi_gt(p+h) - xi_gt(p))| along x and y on
 // pixel pairs where both GT values exist; per-sample masked mean, averaged over samples, both axes
-// and spacings. Scalar.
+// and spacings. With kind = kLogL1 the same differences of log xi (scale-invariant, as MegaDepth's
+// gradient term). Scalar.
 torch::Tensor GradientSimilarity(const torch::Tensor& inv_depth, const torch::Tensor& gt_depth,
-                                 const std::vector<int>& spacings = {1, 2, 4, 8});
+                                 const std::vector<int>& spacings = {1, 2, 4, 8},
+                                 DepthLossKind kind = DepthLossKind::kInverseL1);
 
 struct LossWeights {
   double reprojection = 1.0;
@@ -91,6 +119,9 @@ struct LossWeights {
   double smoothness = 1.0;
   double depth_l1 = 1.0;
   double grad_similarity = 0.0;
+  // With pose refinement (model config pose_refine_iterations > 0): L1 between the pose net's [t, r]
+  // and the refined pose's, rotations in radians times 10 (1 m ~ 0.1 rad), mean over frames >= 1.
+  double pose_distill = 0.0;
   void Check() const;
 };
 
@@ -98,6 +129,18 @@ struct LossOptions {
   ReprojectionOptions reprojection;
   LossWeights weights;
   bool supervised = false;  // GT depth terms replace smoothness
+  DepthLossKind depth_loss = DepthLossKind::kInverseL1;
+  // In supervised mode, also train the photometric terms (reprojection, mask regulariser, flow
+  // consistency), as the paper does. The `rdvo` preset turns them off there: with exact depth labels they
+  // only pulled the depth away from them (issue 13: AbsRel 0.10 without, 0.17-0.33 with), and its poses
+  // come from the photometric refinement instead.
+  bool supervised_photometric = true;
+  bool smoothness_normalize = false;  // SequenceSmoothness(normalize): the `rdvo` preset's choice
+  // Unsupervised only: the losses and the pose refinement see the inverse depth rescaled per window to
+  // a mean of 0.1 (10 m), NormalizeWindowInverseDepth (Wang et al. 2018, "Learning depth from monocular
+  // videos using direct methods"). Without it the refined poses, which start from the lagging pose net,
+  // under-estimate the motion, the depth grows to match, and the scale runs to the 100 m ceiling.
+  bool depth_scale_normalize = false;
   std::vector<int> grad_similarity_spacings = {1, 2, 4, 8};
   void Check() const;
 };

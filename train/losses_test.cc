@@ -132,6 +132,42 @@ TEST_F(LossesTest, SmoothnessKnownAnswer) {
   const auto xi = (a * u).expand({B, N, 1, H, W}).contiguous();
   const auto img = (g * u).expand({B, N, 3, H, W}).contiguous();
   EXPECT_NEAR(SequenceSmoothness(xi, img).item<double>(), a * std::exp(-g), 1e-12);
+  // Mean-normalised: xi / mean(xi) = u / ((W - 1) / 2), slope 2 / (W - 1) whatever the scale; the
+  // unnormalised form shrinks with the inverse depth (the drift it caused in unsupervised training).
+  for (double scale : {1.0, 0.1}) {
+    EXPECT_NEAR(SequenceSmoothness(scale * xi, img, /*normalize=*/true).item<double>(), 2.0 / (W - 1) * std::exp(-g),
+                1e-12);
+    EXPECT_NEAR(SequenceSmoothness(scale * xi, img).item<double>(), scale * a * std::exp(-g), 1e-12);
+  }
+}
+
+TEST_F(LossesTest, WindowInverseDepthNormalisationIsScaleFree) {
+  const auto xi = torch::rand({2, 3, 1, 4, 5}, kD) + 0.05;
+  const auto n = NormalizeWindowInverseDepth(xi);
+  // Every window's mean is 0.1; the shape inside a window is kept (ratios), a window's scale is not.
+  EXPECT_TRUE(torch::allclose(n.mean({1, 2, 3, 4}), torch::full({2}, 0.1, kD), 1e-12, 1e-12));
+  EXPECT_TRUE(torch::allclose(n[0] / n[0][0][0][0][0], xi[0] / xi[0][0][0][0][0], 1e-12, 1e-12));
+  auto scaled = xi.clone();
+  scaled[1].mul_(7.0);
+  EXPECT_TRUE(torch::allclose(NormalizeWindowInverseDepth(scaled), n, 1e-12, 1e-12));
+  // Hence no gradient along a window's scale: <d loss / d xi, xi> = 0 for each window.
+  auto leaf = xi.clone().requires_grad_(true);
+  (NormalizeWindowInverseDepth(leaf).pow(2) * torch::rand_like(xi)).sum().backward();
+  const auto radial = (leaf.grad() * xi).sum({1, 2, 3, 4});
+  EXPECT_LT(radial.abs().max().item<double>(), 1e-12);
+  EXPECT_GT(leaf.grad().abs().max().item<double>(), 1e-3);
+  // Finite differences on a few entries of the same loss.
+  torch::manual_seed(3);
+  const auto weight = torch::rand_like(xi);
+  auto f = [&](const torch::Tensor& x) { return (NormalizeWindowInverseDepth(x).pow(2) * weight).sum().item<double>(); };
+  auto g = xi.clone().requires_grad_(true);
+  (NormalizeWindowInverseDepth(g).pow(2) * weight).sum().backward();
+  for (int64_t k : {0, 17, 59, 101}) {
+    auto plus = xi.clone(), minus = xi.clone();
+    plus.view(-1)[k] += 1e-6;
+    minus.view(-1)[k] -= 1e-6;
+    EXPECT_NEAR(g.grad().view(-1)[k].item<double>(), (f(plus) - f(minus)) / 2e-6, 1e-6);
+  }
 }
 
 TEST_F(LossesTest, InverseDepthL1PerSampleMaskedMean) {
@@ -195,6 +231,80 @@ TEST_F(LossesTest, ComputeLossesCombinesTermsWithWeights) {
   Pb_bad.index_put_({0, torch::indexing::Slice(1), 2, 3}, 0.0);
   const auto B = ComputeLosses(images, xi, P_fw, xi.flip({1}), Pb_bad, K, {}, opt);
   EXPECT_GT(B.terms.at("fb_consistency").item<double>(), 5 * U.terms.at("fb_consistency").item<double>() + 0.05);
+}
+
+TEST_F(LossesTest, LogDepthL1AndLogGradientSimilarityKnownAnswers) {
+  const int64_t H = 4, W = 6;
+  auto gt = torch::full({2, 1, 1, H, W}, 8.0, kD);
+  gt.index_put_({0, 0, 0, 0}, 0.0);  // the first row of sample 0 is missing
+  // Sample 0 predicts 2x too far (log 2 everywhere); sample 1 is exact on half the pixels and 1/4 as far
+  // on the other half (|log 4|): per-sample means log 2 and log(4)/2, averaged over samples.
+  auto xi = torch::full({2, 1, 1, H, W}, 1.0 / 16.0, kD);
+  xi.index_put_({1, 0, 0, torch::indexing::Slice(0, 2)}, 1.0 / 8.0);
+  xi.index_put_({1, 0, 0, torch::indexing::Slice(2, 4)}, 1.0 / 2.0);
+  EXPECT_NEAR(LogDepthL1(xi, gt).item<double>(), 0.5 * (std::log(2.0) + 0.5 * std::log(4.0)), 1e-12);
+  // A global scale error is invisible to the log-gradient term, not to the inverse-depth one.
+  const auto u = torch::arange(W, kD).view({1, 1, 1, 1, W});
+  const auto ramp = (4.0 + u).expand({1, 1, 1, H, W}).contiguous();
+  EXPECT_NEAR(GradientSimilarity(0.5 / ramp, ramp, {1}, DepthLossKind::kLogL1).item<double>(), 0.0, 1e-12);
+  EXPECT_GT(GradientSimilarity(0.5 / ramp, ramp, {1}, DepthLossKind::kInverseL1).item<double>(), 1e-3);
+  // Along x: |log((4+u)/(5+u)) * 2 - ...|: a depth of (4+u)^2 doubles every log difference, y is exact.
+  const auto sq = ramp * ramp;
+  double expect = 0;
+  for (int c = 0; c + 1 < W; ++c) expect += std::abs(std::log((4.0 + c) / (5.0 + c)));
+  expect /= (W - 1);
+  EXPECT_NEAR(GradientSimilarity(1.0 / sq, ramp, {1}, DepthLossKind::kLogL1).item<double>(), expect / 2.0, 1e-12);
+  EXPECT_EQ(ParseDepthLossKind("log-l1"), DepthLossKind::kLogL1);
+  EXPECT_EQ(ToString(ParseDepthLossKind("inverse-l1")), "inverse-l1");
+  EXPECT_THROW(ParseDepthLossKind("l2"), std::invalid_argument);
+}
+
+TEST_F(LossesTest, ValidReductionAveragesOverValidPixelsOnly) {
+  // Two views 1 px apart laterally at depth 10 (fx = 10, t = 1 m): the last column leaves the image. The
+  // source is 0.25 darker, so rho = 0.25 on every valid pixel: the image mean is 0.25 (W-1)/W, the valid
+  // mean 0.25.
+  const int64_t H = 3, W = 8;
+  auto images = torch::full({1, 2, 3, H, W}, 0.5, kD);
+  images.index_put_({0, 0}, 0.25);  // the source (frame 0) is darker by 0.25
+  const auto xi = torch::full({1, 2, 1, H, W}, 0.1, kD);
+  const auto P = Translation(1.0, 1, 2);
+  const auto K = MakeK(10, 10, (W - 1) / 2.0, (H - 1) / 2.0, 1);
+  ReprojectionOptions o;
+  o.reduction = ReprojectionReduction::kImage;
+  const double image = MultiViewReprojection(images, xi, P, K, o).loss.item<double>();
+  o.reduction = ReprojectionReduction::kValid;
+  const double valid = MultiViewReprojection(images, xi, P, K, o).loss.item<double>();
+  EXPECT_NEAR(valid, 0.25, 1e-9);
+  EXPECT_NEAR(image, 0.25 * (W - 1) / W, 1e-9);
+  EXPECT_EQ(ParseReprojectionReduction("valid"), ReprojectionReduction::kValid);
+  EXPECT_THROW(ParseReprojectionReduction("pixels"), std::invalid_argument);
+}
+
+TEST_F(LossesTest, SupervisedWithoutPhotometricTrainsOnlyTheDepthTerms) {
+  testing::SceneOptions so;
+  so.height = 32;
+  so.width = 104;
+  so.frames = 3;
+  const auto win = testing::RenderSceneWindow(so, 5);
+  const auto images = win.images.unsqueeze(0);
+  const auto xi = (0.8 / win.depth).unsqueeze(0).requires_grad_(true);  // 25 % too far
+  std::vector<torch::Tensor> bw = {torch::eye(4)};
+  for (int s = 1; s < 3; ++s) bw.push_back(torch::linalg_inv(win.P_rel[3 - s]));
+  const auto P_bw = torch::stack(bw, 0).unsqueeze(0);
+  LossOptions opt;
+  opt.supervised = true;
+  opt.supervised_photometric = false;
+  opt.depth_loss = DepthLossKind::kLogL1;
+  opt.weights.depth_l1 = 2.0;
+  const auto L = ComputeLosses(images, xi, win.P_rel.unsqueeze(0), xi.flip({1}), P_bw, win.K.unsqueeze(0),
+                               win.depth.unsqueeze(0), opt);
+  // Only 2 * |log 0.8| (the photometric error is still reported, without gradient).
+  EXPECT_NEAR(L.terms.at("depth_l1").item<double>(), std::log(1.25), 1e-5);
+  EXPECT_NEAR(L.total.item<double>(), 2.0 * std::log(1.25), 1e-5);
+  EXPECT_EQ(L.terms.count("reprojection"), 0u);
+  EXPECT_EQ(L.terms.count("fb_consistency"), 0u);
+  EXPECT_GT(L.terms.at("photometric").item<double>(), 0.0);
+  EXPECT_FALSE(L.terms.at("photometric").requires_grad());
 }
 
 TEST_F(LossesTest, OptionsCheckRejectsBadValues) {

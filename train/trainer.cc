@@ -3,6 +3,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 #include <glog/logging.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -21,6 +22,7 @@
 
 #include "common/atomic_file.h"
 #include "common/fault_hooks.h"
+#include "geometry/direct_align.h"
 #include "geometry/se3.h"
 #include "model/checkpoint.h"
 #include "model/sequence.h"
@@ -46,7 +48,8 @@ double Now() {
 // Fixed order of the logged loss terms (the allreduce carries them as scalars).
 const std::vector<std::string>& TermNames() {
   static const std::vector<std::string> names = {"total",       "reprojection", "mask_reg",  "photometric",
-                                                 "fb_consistency", "smoothness", "depth_l1", "grad_similarity"};
+                                                 "fb_consistency", "smoothness", "depth_l1", "grad_similarity",
+                                                 "pose_distill"};
   return names;
 }
 
@@ -95,137 +98,7 @@ std::string FormatDuration(double seconds) {
   return buf;
 }
 
-json LossOptionsToJson(const LossOptions& o) {
-  const auto& r = o.reprojection;
-  const auto& w = o.weights;
-  return {{"photometric", ToString(r.photometric)},
-          {"ssim_alpha", r.ssim_alpha},
-          {"view_weights", r.view_weights == geometry::ViewWeightScheme::kPaper ? "paper" : "official"},
-          {"self_weight", r.self_weight},
-          {"min_depth", r.min_depth},
-          {"grad_similarity_spacings", o.grad_similarity_spacings},
-          {"weights",
-           {{"reprojection", w.reprojection},
-            {"mask_reg", w.mask_reg},
-            {"fb_consistency", w.fb_consistency},
-            {"smoothness", w.smoothness},
-            {"depth_l1", w.depth_l1},
-            {"grad_similarity", w.grad_similarity}}}};
-}
-
-LossOptions LossOptionsFromJson(const json& j) {
-  LossOptions o;
-  auto& r = o.reprojection;
-  r.photometric = ParsePhotometricKind(j.at("photometric").get<std::string>());
-  r.ssim_alpha = j.at("ssim_alpha").get<double>();
-  r.view_weights = geometry::ParseViewWeightScheme(j.at("view_weights").get<std::string>());
-  r.self_weight = j.at("self_weight").get<double>();
-  r.min_depth = j.at("min_depth").get<double>();
-  o.grad_similarity_spacings = j.at("grad_similarity_spacings").get<std::vector<int>>();
-  const auto& w = j.at("weights");
-  o.weights.reprojection = w.at("reprojection").get<double>();
-  o.weights.mask_reg = w.at("mask_reg").get<double>();
-  o.weights.fb_consistency = w.at("fb_consistency").get<double>();
-  o.weights.smoothness = w.at("smoothness").get<double>();
-  o.weights.depth_l1 = w.at("depth_l1").get<double>();
-  o.weights.grad_similarity = w.at("grad_similarity").get<double>();
-  return o;
-}
-
 }  // namespace
-
-TrainMode ParseTrainMode(const std::string& name) {
-  if (name == "unsupervised") return TrainMode::kUnsupervised;
-  if (name == "supervised") return TrainMode::kSupervised;
-  throw std::invalid_argument("unknown training mode '" + name + "' (expected supervised | unsupervised)");
-}
-
-std::string ToString(TrainMode mode) { return mode == TrainMode::kSupervised ? "supervised" : "unsupervised"; }
-
-void TrainOptions::Check() const {
-  loss.Check();
-  auto fail = [](const std::string& m) { throw std::invalid_argument("TrainOptions: " + m); };
-  if (!(lr > 0) || !std::isfinite(lr)) fail("lr must be > 0");
-  if (!(beta1 >= 0 && beta1 < 1 && beta2 >= 0 && beta2 < 1)) fail("Adam betas must be in [0, 1)");
-  if (!(adam_eps > 0)) fail("adam_eps must be > 0");
-  if (batch < 1) fail("batch must be >= 1, got " + std::to_string(batch));
-  if (epochs < 1) fail("epochs must be >= 1");
-  if (consecutive_epochs < 0) fail("consecutive_epochs must be >= 0");
-  if (max_steps < 0 || ckpt_every < 0 || log_every < 0 || val_every < 0)
-    fail("max_steps, ckpt_every, log_every and val_every must be >= 0");
-}
-
-json TrainOptions::ToJson() const {
-  return {{"preset", preset},       {"mode", ToString(mode)},     {"loss", LossOptionsToJson(loss)},
-          {"lr", lr},               {"beta1", beta1},             {"beta2", beta2},
-          {"adam_eps", adam_eps},   {"batch", batch},             {"epochs", epochs},
-          {"consecutive_epochs", consecutive_epochs},             {"max_steps", max_steps},
-          {"ckpt_every", ckpt_every}, {"log_every", log_every},   {"val_every", val_every},
-          {"seed", seed},           {"shuffle", shuffle}};
-}
-
-TrainOptions TrainOptions::FromJson(const json& j) {
-  TrainOptions o;
-  o.preset = j.at("preset").get<std::string>();
-  o.mode = ParseTrainMode(j.at("mode").get<std::string>());
-  o.loss = LossOptionsFromJson(j.at("loss"));
-  o.loss.supervised = o.mode == TrainMode::kSupervised;
-  o.lr = j.at("lr").get<double>();
-  o.beta1 = j.at("beta1").get<double>();
-  o.beta2 = j.at("beta2").get<double>();
-  o.adam_eps = j.at("adam_eps").get<double>();
-  o.batch = j.at("batch").get<int>();
-  o.epochs = j.at("epochs").get<int>();
-  o.consecutive_epochs = j.at("consecutive_epochs").get<int>();
-  o.max_steps = j.at("max_steps").get<int64_t>();
-  o.ckpt_every = j.at("ckpt_every").get<int64_t>();
-  o.log_every = j.at("log_every").get<int64_t>();
-  o.val_every = j.at("val_every").get<int64_t>();
-  o.seed = j.at("seed").get<uint64_t>();
-  o.shuffle = j.at("shuffle").get<bool>();
-  o.Check();
-  return o;
-}
-
-TrainOptions TrainOptions::Preset(const std::string& name) {
-  TrainOptions o;
-  o.preset = name;
-  auto& r = o.loss.reprojection;
-  auto& w = o.loss.weights;
-  if (name == "paper") {
-    // Wang et al. 2019, Sec. 4: L1 photometric, lambda(d) = 1/(2^d - 1), depth 1.0, smoothness 1.0,
-    // fb-consistency 0.05, mask regularisation 0.05, Adam(0.9, 0.999), lr 2e-4, 20 + 10 epochs.
-    // The paper gives no gradient-similarity weight; 1.0 is our choice for --mode supervised.
-    r.photometric = PhotometricKind::kL1;
-    r.view_weights = geometry::ViewWeightScheme::kPaper;
-    r.self_weight = 0.0;
-    w = LossWeights{};
-    w.depth_l1 = 1.0;
-    w.grad_similarity = 1.0;
-    o.lr = 2e-4;
-    o.batch = 1;
-    o.epochs = 30;
-    o.consecutive_epochs = 20;
-  } else if (name == "official") {
-    // The released code: SSIM photometric (alpha 0.85), lambda(d) = 1/(10 * 2^(d-1)), self-warp 0.1,
-    // depth L1 10, gradient similarity (spacings 1,2,4,8) 20, lr 1e-4, batch 3.
-    r.photometric = PhotometricKind::kSsim;
-    r.ssim_alpha = 0.85;
-    r.view_weights = geometry::ViewWeightScheme::kOfficial;
-    r.self_weight = 0.1;
-    w = LossWeights{};
-    w.depth_l1 = 10.0;
-    w.grad_similarity = 20.0;
-    o.loss.grad_similarity_spacings = {1, 2, 4, 8};
-    o.lr = 1e-4;
-    o.batch = 3;
-    o.epochs = 30;
-    o.consecutive_epochs = 20;
-  } else {
-    throw std::invalid_argument("unknown training preset '" + name + "' (expected paper | official)");
-  }
-  return o;
-}
 
 TrainBatch MakeBatch(const std::vector<TrainWindow>& windows) {
   TORCH_CHECK(!windows.empty(), "MakeBatch: no windows");
@@ -253,10 +126,36 @@ LossTerms TrainingLoss(model::DepthNet& depth, model::PoseNet& pose, const Train
   TORCH_CHECK(batch.images.dim() == 5, "batch images must be [B, T, 3, H, W], got ", batch.images.sizes());
   TORCH_CHECK(batch.images.size(1) >= 2, "training windows need at least 2 frames, got ", batch.images.size(1));
   const auto out = model::RunForwardBackward(depth, pose, batch.images);
-  const auto P_fw = geometry::PoseVecToMatrix(out.forward.pose_vec, rotation);
-  const auto P_bw = geometry::PoseVecToMatrix(out.backward.pose_vec, rotation);
-  return ComputeLosses(batch.images, out.forward.inv_depth, P_fw, out.backward.inv_depth, P_bw, batch.K,
-                       batch.depth, options);
+  const bool normalize = !options.supervised && options.depth_scale_normalize;
+  const auto xi_fw = normalize ? NormalizeWindowInverseDepth(out.forward.inv_depth) : out.forward.inv_depth;
+  const auto xi_bw = normalize ? NormalizeWindowInverseDepth(out.backward.inv_depth) : out.backward.inv_depth;
+  auto P_fw = geometry::PoseVecToMatrix(out.forward.pose_vec, rotation);
+  auto P_bw = geometry::PoseVecToMatrix(out.backward.pose_vec, rotation);
+  const model::ModelConfig& cfg = pose->config();
+  if (!cfg.pose_refine()) {
+    return ComputeLosses(batch.images, xi_fw, P_fw, xi_bw, P_bw, batch.K, batch.depth, options);
+  }
+  const auto refine = cfg.PoseRefineOptions();
+  const auto P_fw_ref =
+      geometry::RefineConsecutivePoses(batch.images, 1.0 / xi_fw.detach(), P_fw, batch.K, refine);
+  // The reversed sequence's poses are the inverses of the forward ones: row k of S_bw maps original frame
+  // T-1-k into T-k, i.e. P_bw[k] = P_fw[T-k]^-1 (k >= 1). One refinement serves both directions.
+  const int64_t T_len = batch.images.size(1);
+  std::vector<torch::Tensor> bw_rows = {P_fw_ref.select(1, 0)};
+  for (int64_t k = 1; k < T_len; ++k) bw_rows.push_back(geometry::SE3Inverse(P_fw_ref.select(1, T_len - k)));
+  const auto P_bw_ref = torch::stack(bw_rows, 1);
+  LossTerms terms = ComputeLosses(batch.images, xi_fw, P_fw_ref, xi_bw, P_bw_ref, batch.K, batch.depth, options);
+  // Pose net towards the refined poses: frames >= 1 (frame 0 is identity by definition).
+  const int64_t T = batch.images.size(1);
+  const auto target = torch::cat({geometry::MatrixToPoseVec(P_fw_ref, rotation),
+                                  geometry::MatrixToPoseVec(P_bw_ref, rotation)}, 0).narrow(1, 1, T - 1);
+  const auto pred = torch::cat({out.forward.pose_vec, out.backward.pose_vec}, 0).narrow(1, 1, T - 1);
+  const auto diff = (pred - target.to(pred.dtype())).abs();
+  const auto distill = diff.narrow(2, 0, 3).sum(2).mean() + 10.0 * diff.narrow(2, 3, 3).sum(2).mean();
+  if (options.weights.pose_distill > 0) terms.total = terms.total + options.weights.pose_distill * distill;
+  terms.terms["pose_distill"] = distill.detach();
+  terms.terms["total"] = terms.total.detach();
+  return terms;
 }
 
 std::map<std::string, double> Evaluate(model::DepthNet& depth, model::PoseNet& pose, const WindowSource& source,
@@ -277,7 +176,9 @@ std::map<std::string, double> Evaluate(model::DepthNet& depth, model::PoseNet& p
   for (int64_t i = 0; i < n; ++i) {
     const auto b = MakeBatch({source.Get(i)});
     const auto seq = model::RunSequence(depth, pose, b.images);
-    const auto P = geometry::PoseVecToMatrix(seq.pose_vec, rotation);
+    auto P = geometry::PoseVecToMatrix(seq.pose_vec, rotation);
+    if (pose->config().pose_refine())
+      P = geometry::RefineConsecutivePoses(b.images, 1.0 / seq.inv_depth, P, b.K, pose->config().PoseRefineOptions());
     photometric += MultiViewReprojection(b.images, seq.inv_depth, P, b.K, rep).consecutive_photometric.item<double>();
     if (b.depth.defined()) {
       depth_l1 += InverseDepthL1(seq.inv_depth, b.depth).item<double>();
@@ -420,6 +321,7 @@ Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::sha
   for (auto& p : pose_->parameters()) params.push_back(p);
   optimizer_ = std::make_unique<torch::optim::Adam>(
       params, torch::optim::AdamOptions(options_.lr).betas({options_.beta1, options_.beta2}).eps(options_.adam_eps));
+  current_lr_ = options_.lr;
   auto state = GradientSynchronizer::CollectState({depth_.ptr().get(), pose_.ptr().get()});
   sync_ = std::make_unique<GradientSynchronizer>(state.first, state.second, static_cast<int>(TermNames().size()),
                                                  comm_);
@@ -552,6 +454,10 @@ Trainer::StepLog Trainer::Step() {
   }
   const auto r = sync_->Synchronize(scalars, local_bad, StopRequested());
   if (!r.skip) {
+    current_lr_ = ScheduledLr(options_.lr, options_.lr_schedule, options_.warmup_steps, options_.lr_min_factor,
+                              global_step_, TotalSteps());
+    for (auto& group : optimizer_->param_groups())
+      static_cast<torch::optim::AdamOptions&>(group.options()).lr(current_lr_);
     optimizer_->step();
   } else {
     ++skipped_steps_;
@@ -580,7 +486,7 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
   if (!comm_.is_root()) return;
   json line = {{"step", log.step},
                {"epoch", log.epoch},
-               {"lr", options_.lr},
+               {"lr", current_lr_},
                {"skipped", log.skipped},
                {"skipped_steps", skipped_steps_},
                {"step_time", log.step_seconds},
@@ -592,8 +498,7 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
   last_metrics_ = line;
   files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), line.dump());
   if (options_.quiet || options_.log_every == 0 || log.step % options_.log_every != 0) return;
-  const int64_t total_steps = options_.max_steps > 0 ? std::min<int64_t>(options_.max_steps, options_.epochs * steps_per_epoch_)
-                                                     : options_.epochs * steps_per_epoch_;
+  const int64_t total_steps = TotalSteps();
   const double elapsed = Now() - run_start_;
   const int64_t done = log.step - run_start_step_;
   const double eta = done > 0 ? elapsed / done * (total_steps - log.step) : NAN;
@@ -689,11 +594,14 @@ std::string Trainer::SaveCheckpoint() {
   return final_dir.string();
 }
 
+int64_t Trainer::TotalSteps() const {
+  const int64_t all = static_cast<int64_t>(options_.epochs) * steps_per_epoch_;
+  return options_.max_steps > 0 ? std::min<int64_t>(options_.max_steps, all) : all;
+}
+
 Trainer::Summary Trainer::Run() {
   Summary summary;
-  const int64_t total_steps = options_.max_steps > 0
-                                  ? std::min<int64_t>(options_.max_steps, options_.epochs * steps_per_epoch_)
-                                  : options_.epochs * steps_per_epoch_;
+  const int64_t total_steps = TotalSteps();
   run_start_ = Now();
   run_start_step_ = global_step_;
   const int64_t frames_per_step =

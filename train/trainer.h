@@ -27,37 +27,9 @@
 #include "pipeline/sampler.h"
 #include "train/comm.h"
 #include "train/losses.h"
+#include "train/train_options.h"
 
 namespace rdvo::train {
-
-enum class TrainMode { kUnsupervised, kSupervised };
-TrainMode ParseTrainMode(const std::string& name);  // "unsupervised" | "supervised"
-std::string ToString(TrainMode mode);
-
-struct TrainOptions {
-  std::string preset = "paper";
-  TrainMode mode = TrainMode::kUnsupervised;
-  LossOptions loss;  // loss.supervised follows `mode`
-  double lr = 2e-4;
-  double beta1 = 0.9, beta2 = 0.999;
-  double adam_eps = 1e-8;
-  int batch = 1;                  // windows per rank per step
-  int epochs = 30;                // total epochs
-  int consecutive_epochs = 20;    // curriculum: consecutive-view reprojection for these, then multi-view
-  int64_t max_steps = 0;          // > 0: stop after this many global steps (even mid-epoch)
-  int64_t ckpt_every = 0;         // > 0: checkpoint every N steps (plus at the end / on a signal)
-  int64_t log_every = 1;          // progress line every N steps (rank 0)
-  int64_t val_every = 0;          // > 0 and a validation source: depth metrics every N steps
-  uint64_t seed = 1;
-  bool shuffle = true;
-  bool quiet = false;             // no progress lines (metrics file still written)
-
-  void Check() const;
-  nlohmann::json ToJson() const;
-  static TrainOptions FromJson(const nlohmann::json& j);
-  // "paper" | "official" (see train/README or trainer.cc for the values).
-  static TrainOptions Preset(const std::string& name);
-};
 
 // One training window (time order).
 struct TrainWindow {
@@ -91,7 +63,10 @@ struct TrainBatch {
 };
 TrainBatch MakeBatch(const std::vector<TrainWindow>& windows);
 
-// Forward (S_fw and S_bw as one batch of 2B) + all loss terms; no backward.
+// Forward (S_fw and S_bw as one batch of 2B) + all loss terms; no backward. When the nets' config has
+// pose refinement, every consecutive pose is refined (geometry/direct_align.h) with the predicted depth
+// held fixed, the losses use the refined poses (as constants) and the pose net is trained towards them
+// (LossWeights::pose_distill).
 LossTerms TrainingLoss(model::DepthNet& depth, model::PoseNet& pose, const TrainBatch& batch,
                        const LossOptions& options, geometry::RotationParam rotation);
 
@@ -140,6 +115,8 @@ class Trainer {
   int64_t global_step() const { return global_step_; }
   int epoch() const { return epoch_; }
   const TrainOptions& options() const { return options_; }
+  // Global steps of the whole run (max_steps when set, else epochs * steps per epoch).
+  int64_t TotalSteps() const;
   // All parameters and buffers of both nets, flattened (for bit-identity checks).
   torch::Tensor FlatState() const;
 
@@ -172,6 +149,7 @@ class Trainer {
   int64_t prefetch_next_step_ = -1;
   nlohmann::json last_metrics_;
   double run_start_ = 0;
+  double current_lr_ = 0;
   int64_t run_start_step_ = 0;
 };
 

@@ -1,4 +1,4 @@
-// The trainer as one process: presets, sampler sharding, checkpoint contents, exact resume, refused
+// The trainer as one process (options and presets: train_options_test.cc): sampler sharding, checkpoint contents, exact resume, refused
 // config mismatch, signal checkpoints and skipped non-finite steps.
 #include "train/trainer.h"
 
@@ -44,33 +44,6 @@ class TrainerTest : public ::testing::Test {
     return o;
   }
 };
-
-TEST_F(TrainerTest, PresetsMatchTheIssue) {
-  const auto p = TrainOptions::Preset("paper");
-  EXPECT_EQ(p.loss.reprojection.photometric, PhotometricKind::kL1);
-  EXPECT_DOUBLE_EQ(p.loss.weights.smoothness, 1.0);
-  EXPECT_DOUBLE_EQ(p.loss.weights.fb_consistency, 0.05);
-  EXPECT_DOUBLE_EQ(p.loss.weights.mask_reg, 0.05);
-  EXPECT_DOUBLE_EQ(p.loss.weights.depth_l1, 1.0);
-  EXPECT_DOUBLE_EQ(p.lr, 2e-4);
-  EXPECT_EQ(p.consecutive_epochs, 20);
-  EXPECT_EQ(p.epochs, 30);
-  const auto o = TrainOptions::Preset("official");
-  EXPECT_EQ(o.loss.reprojection.photometric, PhotometricKind::kSsim);
-  EXPECT_EQ(o.loss.reprojection.view_weights, geometry::ViewWeightScheme::kOfficial);
-  EXPECT_DOUBLE_EQ(o.loss.reprojection.self_weight, 0.1);
-  EXPECT_DOUBLE_EQ(o.loss.weights.depth_l1, 10.0);
-  EXPECT_DOUBLE_EQ(o.loss.weights.grad_similarity, 20.0);
-  EXPECT_EQ(o.loss.grad_similarity_spacings, (std::vector<int>{1, 2, 4, 8}));
-  EXPECT_DOUBLE_EQ(o.lr, 1e-4);
-  EXPECT_EQ(o.batch, 3);
-  const auto back = TrainOptions::FromJson(o.ToJson());
-  EXPECT_EQ(back.ToJson(), o.ToJson());
-  EXPECT_THROW(TrainOptions::Preset("fancy"), std::invalid_argument);
-  TrainOptions bad = p;
-  bad.batch = 0;
-  EXPECT_THROW(bad.Check(), std::invalid_argument);
-}
 
 // Records which windows were read, in order (the prefetch thread calls Get).
 class RecordingSource : public WindowSource {

@@ -1,0 +1,63 @@
+// Training options: the mode, loss options, Adam and its learning-rate schedule, the curriculum, the
+// step / checkpoint cadence; their JSON form (stored in every checkpoint's config.json under "train")
+// and the presets `paper`, `official` and `rdvo` (README.md, "Training", compares them term by term).
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "model/config.h"
+#include "train/losses.h"
+
+namespace rdvo::train {
+
+enum class TrainMode { kUnsupervised, kSupervised };
+TrainMode ParseTrainMode(const std::string& name);  // "unsupervised" | "supervised"
+std::string ToString(TrainMode mode);
+
+// Learning-rate schedule: constant (the paper, the released code), or a linear warm-up over
+// warmup_steps followed by a cosine decay from lr to lr * lr_min_factor at the last step (the `rdvo`
+// preset). The last step is max_steps when set, else epochs * steps per epoch.
+enum class LrSchedule { kConstant, kCosine };
+LrSchedule ParseLrSchedule(const std::string& name);  // "constant" | "cosine"
+std::string ToString(LrSchedule schedule);
+// The learning rate of step `step` (0-based) of `total_steps`.
+double ScheduledLr(double lr, LrSchedule schedule, int64_t warmup_steps, double lr_min_factor, int64_t step,
+                   int64_t total_steps);
+
+struct TrainOptions {
+  std::string preset = "paper";
+  TrainMode mode = TrainMode::kUnsupervised;
+  LossOptions loss;  // loss.supervised follows `mode`
+  double lr = 2e-4;
+  double beta1 = 0.9, beta2 = 0.999;
+  double adam_eps = 1e-8;
+  LrSchedule lr_schedule = LrSchedule::kConstant;
+  int64_t warmup_steps = 0;
+  double lr_min_factor = 0.05;    // cosine: final lr = lr * lr_min_factor
+  int batch = 1;                  // windows per rank per step
+  int epochs = 30;                // total epochs
+  int consecutive_epochs = 20;    // curriculum: consecutive-view reprojection for these, then multi-view
+  int64_t max_steps = 0;          // > 0: stop after this many global steps (even mid-epoch)
+  int64_t ckpt_every = 0;         // > 0: checkpoint every N steps (plus at the end / on a signal)
+  int64_t log_every = 1;          // progress line every N steps (rank 0)
+  int64_t val_every = 0;          // > 0 and a validation source: depth metrics every N steps
+  uint64_t seed = 1;
+  bool shuffle = true;
+  bool quiet = false;             // no progress lines (metrics file still written)
+
+  void Check() const;
+  nlohmann::json ToJson() const;
+  static TrainOptions FromJson(const nlohmann::json& j);
+  // "paper" | "official" | "rdvo" (see trainer.cc and model/README.md for the values).
+  static TrainOptions Preset(const std::string& name);
+  static std::vector<std::string> PresetNames();
+  // The model-config changes a preset brings on top of a size preset (paper/official/small/tiny):
+  // none for "paper" and "official"; "rdvo": pose_translation_scale 1, depth_init 10 m, pose refinement.
+  static void ApplyPresetToModel(const std::string& preset, model::ModelConfig* config);
+};
+
+}  // namespace rdvo::train

@@ -1,0 +1,90 @@
+// Training options: the presets against their sources (paper, released code, rdvo's measured choices),
+// JSON round trips and the defaults that old checkpoints' JSON reads as, the learning-rate schedule.
+#include "train/train_options.h"
+
+#include <gtest/gtest.h>
+
+#include <stdexcept>
+#include <vector>
+
+namespace rdvo::train {
+namespace {
+
+TEST(TrainOptionsTest, PresetsMatchTheIssue) {
+  const auto p = TrainOptions::Preset("paper");
+  EXPECT_EQ(p.loss.reprojection.photometric, PhotometricKind::kL1);
+  EXPECT_DOUBLE_EQ(p.loss.weights.smoothness, 1.0);
+  EXPECT_DOUBLE_EQ(p.loss.weights.fb_consistency, 0.05);
+  EXPECT_DOUBLE_EQ(p.loss.weights.mask_reg, 0.05);
+  EXPECT_DOUBLE_EQ(p.loss.weights.depth_l1, 1.0);
+  EXPECT_DOUBLE_EQ(p.lr, 2e-4);
+  EXPECT_EQ(p.consecutive_epochs, 20);
+  EXPECT_EQ(p.epochs, 30);
+  const auto o = TrainOptions::Preset("official");
+  EXPECT_EQ(o.loss.reprojection.photometric, PhotometricKind::kSsim);
+  EXPECT_EQ(o.loss.reprojection.view_weights, geometry::ViewWeightScheme::kOfficial);
+  EXPECT_DOUBLE_EQ(o.loss.reprojection.self_weight, 0.1);
+  EXPECT_DOUBLE_EQ(o.loss.weights.depth_l1, 10.0);
+  EXPECT_DOUBLE_EQ(o.loss.weights.grad_similarity, 20.0);
+  EXPECT_EQ(o.loss.grad_similarity_spacings, (std::vector<int>{1, 2, 4, 8}));
+  EXPECT_DOUBLE_EQ(o.lr, 1e-4);
+  EXPECT_EQ(o.batch, 3);
+  const auto back = TrainOptions::FromJson(o.ToJson());
+  EXPECT_EQ(back.ToJson(), o.ToJson());
+  EXPECT_THROW(TrainOptions::Preset("fancy"), std::invalid_argument);
+  TrainOptions bad = p;
+  bad.batch = 0;
+  EXPECT_THROW(bad.Check(), std::invalid_argument);
+}
+
+TEST(TrainOptionsTest, RdvoPresetAndTheLearningRateSchedule) {
+  const auto r = TrainOptions::Preset("rdvo");
+  EXPECT_EQ(r.loss.depth_loss, DepthLossKind::kLogL1);
+  EXPECT_FALSE(r.loss.supervised_photometric);
+  EXPECT_EQ(r.loss.reprojection.photometric, PhotometricKind::kSsim);
+  EXPECT_EQ(r.lr_schedule, LrSchedule::kCosine);
+  EXPECT_DOUBLE_EQ(r.loss.weights.pose_distill, 1.0);
+  EXPECT_TRUE(r.loss.smoothness_normalize);
+  EXPECT_EQ(TrainOptions::FromJson(r.ToJson()).ToJson(), r.ToJson());
+  // JSON of a checkpoint written before these keys existed reads as the paper's behaviour.
+  auto old = TrainOptions::Preset("paper").ToJson();
+  old.erase("lr_schedule");
+  old.erase("warmup_steps");
+  old.erase("lr_min_factor");
+  old["loss"].erase("depth_loss");
+  old["loss"].erase("supervised_photometric");
+  old["loss"].erase("smoothness_normalize");
+  old["loss"].erase("reprojection_reduction");
+  old["loss"]["weights"].erase("pose_distill");
+  const auto o = TrainOptions::FromJson(old);
+  EXPECT_EQ(o.lr_schedule, LrSchedule::kConstant);
+  EXPECT_EQ(o.loss.depth_loss, DepthLossKind::kInverseL1);
+  EXPECT_TRUE(o.loss.supervised_photometric);
+  EXPECT_FALSE(o.loss.smoothness_normalize);
+  EXPECT_EQ(o.loss.reprojection.reduction, ReprojectionReduction::kImage);
+  EXPECT_DOUBLE_EQ(o.loss.weights.pose_distill, 0.0);
+  // The model side of the preset; paper and official change nothing.
+  auto cfg = model::ModelConfig::Preset("tiny");
+  const auto before = cfg;
+  TrainOptions::ApplyPresetToModel("paper", &cfg);
+  TrainOptions::ApplyPresetToModel("official", &cfg);
+  EXPECT_EQ(cfg, before);
+  TrainOptions::ApplyPresetToModel("rdvo", &cfg);
+  EXPECT_TRUE(cfg.pose_refine());
+  EXPECT_DOUBLE_EQ(cfg.pose_translation_scale, 1.0);
+  EXPECT_DOUBLE_EQ(cfg.depth_init, 10.0);
+  EXPECT_THROW(TrainOptions::ApplyPresetToModel("fancy", &cfg), std::invalid_argument);
+  // Warm-up 1/4, 2/4, ...; then cosine from lr down to lr * 0.1 at the last step (index 13 of 14).
+  const double lr = 1e-3;
+  EXPECT_DOUBLE_EQ(ScheduledLr(lr, LrSchedule::kConstant, 4, 0.1, 7, 14), lr);
+  EXPECT_DOUBLE_EQ(ScheduledLr(lr, LrSchedule::kCosine, 4, 0.1, 0, 14), lr / 4);
+  EXPECT_DOUBLE_EQ(ScheduledLr(lr, LrSchedule::kCosine, 4, 0.1, 3, 14), lr);
+  EXPECT_DOUBLE_EQ(ScheduledLr(lr, LrSchedule::kCosine, 4, 0.1, 4, 14), lr);
+  EXPECT_NEAR(ScheduledLr(lr, LrSchedule::kCosine, 4, 0.1, 13, 14), 0.1 * lr, 1e-15);
+  // Half way through the decay (step 4 + 9/2): cos(pi/2) = 0 -> the mean of the two ends.
+  EXPECT_NEAR(ScheduledLr(lr, LrSchedule::kCosine, 4, 0.1, 13, 23), 0.55 * lr, 1e-15);
+  EXPECT_THROW(ParseLrSchedule("step"), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace rdvo::train
