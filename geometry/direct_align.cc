@@ -188,7 +188,7 @@ torch::Tensor RefineConsecutivePoses(const torch::Tensor& images, const torch::T
                                      const DirectAlignOptions& options) {
   TORCH_CHECK(images.defined() && images.dim() == 5, "RefineConsecutivePoses: images must be [B, T, C, H, W], got ",
               images.defined() ? images.sizes() : at::IntArrayRef{});
-  const int64_t B = images.size(0), T = images.size(1), C = images.size(2), H = images.size(3), W = images.size(4);
+  const int64_t B = images.size(0), T = images.size(1), H = images.size(3), W = images.size(4);
   TORCH_CHECK(depth.defined() && depth.dim() == 5 && depth.size(0) == B && depth.size(1) == T && depth.size(2) == 1 &&
                   depth.size(3) == H && depth.size(4) == W,
               "RefineConsecutivePoses: depth must be [", B, ", ", T, ", 1, ", H, ", ", W, "], got ", depth.sizes());
