@@ -57,18 +57,7 @@ int BenchLearn(int argc, char** argv) {
   o.keep_checkpoints = FLAGS_keep_checkpoints;
   o.rdvo_bin = std::filesystem::read_symlink("/proc/self/exe").string();
   for (const auto& w : SplitList(FLAGS_windows)) o.windows.push_back(std::stoi(w));
-  std::vector<std::string> extra;
-  {
-    std::string item;
-    for (char c : FLAGS_train_args + " ") {
-      if (c == ' ') {
-        if (!item.empty()) extra.push_back(item);
-        item.clear();
-      } else {
-        item.push_back(c);
-      }
-    }
-  }
+  const std::vector<std::string> extra = SplitList(FLAGS_train_args, ' ');
   for (const auto& config : SplitList(FLAGS_configs))
     for (const auto& preset : SplitList(FLAGS_presets))
       for (const auto& mode : SplitList(FLAGS_modes)) {

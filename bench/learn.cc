@@ -201,14 +201,6 @@ struct SequencePrediction {
   std::vector<eval::DepthImageResult> depth;
 };
 
-cv::Mat ReadRgb(const std::string& path) {
-  const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
-  if (bgr.empty()) throw std::runtime_error(path + ": cannot read the image");
-  cv::Mat rgb;
-  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  return rgb;
-}
-
 cv::Mat DepthOf(const torch::Tensor& inv_depth, int H, int W) {
   const torch::Tensor z = (1.0 / inv_depth.reshape({H, W})).to(torch::kFloat32).contiguous();
   return cv::Mat(H, W, CV_32F, const_cast<float*>(z.data_ptr<float>())).clone();
@@ -216,20 +208,21 @@ cv::Mat DepthOf(const torch::Tensor& inv_depth, int H, int W) {
 
 SequencePrediction PredictSequence(const model::LoadedModel& m, const HeldOutSequence& s, const EvalOptions& o) {
   const auto& cfg = m.config;
-  const cv::Mat first = ReadRgb(s.images[0]);
+  const cv::Mat first = eval::ReadRgbImage(s.images[0]);
   const Eigen::Matrix3d K_net = eval::ScaleIntrinsics(s.K, first.cols, first.rows, cfg.width, cfg.height);
-  eval::StreamingInference refined(m.depth, m.pose, cfg, 0, K_net);
-  eval::StreamingInference net(m.depth, m.pose, cfg, 0, std::nullopt);
+  eval::StreamingInference stream(m.depth, m.pose, cfg, 0, K_net);
+  Eigen::Matrix4d T_world_cam_net = Eigen::Matrix4d::Identity();  // chained from the pose net's own poses
   eval::DepthEvalOptions eo;
   eo.crop = eval::DepthCrop::kNone;
   eo.max_depth = o.max_depth;
   eo.median_scaling = o.median_scaling;
   SequencePrediction p;
   for (size_t i = 0; i < s.images.size(); ++i) {
-    const torch::Tensor x = eval::FrameToTensor(i == 0 ? first : ReadRgb(s.images[i]), cfg.height, cfg.width);
-    const auto r = refined.Step(x);
+    const torch::Tensor x = eval::FrameToTensor(i == 0 ? first : eval::ReadRgbImage(s.images[i]), cfg.height, cfg.width);
+    const auto r = stream.Step(x);
+    T_world_cam_net = T_world_cam_net * r.T_prev_cur_net;
     p.T_refined.push_back(r.T_world_cam);
-    p.T_net.push_back(cfg.pose_refine() ? net.Step(x).T_world_cam : r.T_world_cam);
+    p.T_net.push_back(T_world_cam_net);
     if (static_cast<int>(i) % o.depth_every == 0) {
       const cv::Mat gt = eval::ReadDepthFile(s.depths[i]);
       p.depth.push_back(eval::EvaluateDepthImage(DepthOf(r.inv_depth, cfg.height, cfg.width), gt, eo,
@@ -307,7 +300,7 @@ std::vector<std::pair<int, double>> WindowAblation(const std::string& checkpoint
   std::map<int, std::vector<eval::DepthImageResult>> per_window;
   for (const auto& s : sequences) {
     std::vector<torch::Tensor> frames;
-    for (const auto& img : s.images) frames.push_back(eval::FrameToTensor(ReadRgb(img), cfg.height, cfg.width));
+    for (const auto& img : s.images) frames.push_back(eval::FrameToTensor(eval::ReadRgbImage(img), cfg.height, cfg.width));
     for (int t = w_max - 1; t < static_cast<int>(frames.size()); t += every) {
       const cv::Mat gt = eval::ReadDepthFile(s.depths[t]);
       for (int w : windows) {

@@ -64,10 +64,7 @@ class ImageCache {
       order_.splice(order_.begin(), order_, it->second.second);
       return it->second.first;
     }
-    const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
-    if (bgr.empty()) throw std::runtime_error(path + ": cannot decode image");
-    cv::Mat rgb;
-    cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+    cv::Mat rgb = ReadRgbImage(path);
     if (map_.size() >= capacity_) {
       map_.erase(order_.back());
       order_.pop_back();

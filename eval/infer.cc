@@ -86,9 +86,7 @@ class FolderSource : public FrameSource {
   bool Next(InputFrame* frame) override {
     if (next_ >= files_.size()) return false;
     const fs::path& p = files_[next_];
-    const cv::Mat bgr = cv::imread(p.string(), cv::IMREAD_COLOR);
-    if (bgr.empty()) throw std::runtime_error(p.string() + ": cannot decode image");
-    cv::cvtColor(bgr, frame->rgb, cv::COLOR_BGR2RGB);
+    frame->rgb = ReadRgbImage(p.string());
     frame->name = p.stem().string();
     frame->timestamp = timestamps_.empty() ? std::nullopt : std::optional<double>(timestamps_[next_]);
     ++next_;
@@ -154,13 +152,20 @@ class ShardSource : public FrameSource {
   int64_t next_ = 0;
 };
 
-Eigen::Matrix4d PoseVecToEigen(const torch::Tensor& pose_vec, geometry::RotationParam rotation) {
-  const torch::Tensor T = geometry::PoseVecToMatrix(pose_vec.to(torch::kFloat64), rotation).reshape({4, 4}).contiguous();
+namespace {
+// One 4x4 matrix (any leading dims of size 1, any floating dtype) -> Eigen.
+Eigen::Matrix4d MatrixToEigen(const torch::Tensor& T_a_b) {
+  const torch::Tensor T = T_a_b.to(torch::kFloat64).reshape({4, 4}).contiguous();
   Eigen::Matrix4d out;
   const double* p = T.data_ptr<double>();
   for (int r = 0; r < 4; ++r)
     for (int c = 0; c < 4; ++c) out(r, c) = p[4 * r + c];
   return out;
+}
+}  // namespace
+
+Eigen::Matrix4d PoseVecToEigen(const torch::Tensor& pose_vec, geometry::RotationParam rotation) {
+  return MatrixToEigen(geometry::PoseVecToMatrix(pose_vec.to(torch::kFloat64), rotation));
 }
 
 cv::Mat Preview(const cv::Mat& inv_depth) {
@@ -220,6 +225,14 @@ Eigen::Matrix3d ScaleIntrinsics(const Eigen::Matrix3d& K, int width, int height,
   return out;
 }
 
+cv::Mat ReadRgbImage(const std::string& path) {
+  const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
+  if (bgr.empty()) throw std::runtime_error(path + ": cannot decode image");
+  cv::Mat rgb;
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  return rgb;
+}
+
 torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width) {
   if (rgb.empty() || rgb.type() != CV_8UC3) throw std::invalid_argument("FrameToTensor: expected a CV_8UC3 image");
   cv::Mat resized;
@@ -234,12 +247,12 @@ torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width) {
 
 StreamingInference::StreamingInference(model::DepthNet depth, model::PoseNet pose, const model::ModelConfig& config,
                                        int reset_every, std::optional<Eigen::Matrix3d> K_net)
-    : config_(config), runner_(std::move(depth), std::move(pose)), reset_every_(reset_every), K_net_(K_net) {
+    : config_(config), runner_(std::move(depth), std::move(pose)), reset_every_(reset_every) {
   if (reset_every < 0) throw std::invalid_argument("reset_every must be >= 0");
-  if (K_net_) {
+  if (K_net) {
     K_tensor_ = torch::empty({1, 3, 3}, torch::kFloat32);
     for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) K_tensor_[0][r][c] = static_cast<float>((*K_net_)(r, c));
+      for (int c = 0; c < 3; ++c) K_tensor_[0][r][c] = static_cast<float>((*K_net)(r, c));
   }
 }
 
@@ -255,15 +268,14 @@ StreamingInference::Result StreamingInference::Step(const torch::Tensor& frame) 
   Result r;
   r.inv_depth = out.inv_depth;
   r.pose_vec = out.pose_vec;
-  r.T_prev_cur = PoseVecToEigen(out.pose_vec, config_.rotation);
+  r.T_prev_cur = r.T_prev_cur_net = PoseVecToEigen(out.pose_vec, config_.rotation);
   if (!first && config_.pose_refine() && K_tensor_.defined()) {
     // Frame t-1 warped into frame t with frame t's depth (as in training, geometry/direct_align.h).
     const torch::Tensor T0 = geometry::PoseVecToMatrix(out.pose_vec.to(torch::kFloat32), config_.rotation);
-    const torch::Tensor T = geometry::RefinePoseDirect(prev_frame_, frame.to(torch::kFloat32), 1.0 / out.inv_depth.to(torch::kFloat32),
-                                                       T0.reshape({1, 4, 4}), K_tensor_, config_.PoseRefineOptions())
-                                .T_src_tgt.to(torch::kFloat64).reshape({4, 4}).contiguous();
-    for (int i = 0; i < 4; ++i)
-      for (int j = 0; j < 4; ++j) r.T_prev_cur(i, j) = T[i][j].item<double>();
+    r.T_prev_cur = MatrixToEigen(geometry::RefinePoseDirect(prev_frame_, frame.to(torch::kFloat32),
+                                                            1.0 / out.inv_depth.to(torch::kFloat32), T0.reshape({1, 4, 4}),
+                                                            K_tensor_, config_.PoseRefineOptions())
+                                     .T_src_tgt);
     r.refined = true;
   }
   prev_frame_ = frame.to(torch::kFloat32);

@@ -47,6 +47,8 @@ Eigen::Matrix3d ScaleIntrinsics(const Eigen::Matrix3d& K, int width, int height,
 
 // RGB CV_8UC3 (any size) -> [1, 3, height, width] float in [0, 1] (bilinear resize).
 torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width);
+// An image file as 8-bit RGB (grayscale replicated); throws "<path>: cannot decode image".
+cv::Mat ReadRgbImage(const std::string& path);
 
 class StreamingInference {
  public:
@@ -59,6 +61,7 @@ class StreamingInference {
     torch::Tensor inv_depth;      // [1, 1, H, W] at the network resolution
     torch::Tensor pose_vec;       // [1, 6] P_{t->t-1}
     Eigen::Matrix4d T_prev_cur;   // T_{t-1}_t (refined when the config asks for it and K is known)
+    Eigen::Matrix4d T_prev_cur_net;  // the pose net's own T_{t-1}_t (= T_prev_cur when not refined)
     Eigen::Matrix4d T_world_cam;  // chained
     bool refined = false;
   };
@@ -71,8 +74,8 @@ class StreamingInference {
   model::SequenceRunner runner_;
   int reset_every_ = 0;
   int64_t frames_ = 0;
-  std::optional<Eigen::Matrix3d> K_net_;
-  torch::Tensor K_tensor_, prev_frame_;
+  torch::Tensor K_tensor_;    // [1, 3, 3] float, K at the network resolution; undefined = no refinement
+  torch::Tensor prev_frame_;
   Eigen::Matrix4d T_world_cam_ = Eigen::Matrix4d::Identity();
 };
 

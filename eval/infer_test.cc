@@ -125,6 +125,9 @@ TEST_F(InferTest, PoseRefinementNeedsKAndRecoversASlidingWall) {
     const auto b = without_k.Step(frames[k]);
     EXPECT_FALSE(b.refined);
     EXPECT_LT((b.T_prev_cur - PoseVecToEigenForTest(b.pose_vec, c.rotation)).norm(), 1e-6);
+    // The refined stream still reports the pose net's own pose (the same net, the same states).
+    EXPECT_LT((a.T_prev_cur_net - PoseVecToEigenForTest(a.pose_vec, c.rotation)).norm(), 1e-6);
+    EXPECT_LT((a.T_prev_cur_net - b.T_prev_cur).norm(), 1e-6);
     if (k == 0) {
       EXPECT_FALSE(a.refined);
       EXPECT_LT((a.T_prev_cur - Eigen::Matrix4d::Identity()).norm(), 1e-9);

@@ -42,11 +42,9 @@ std::pair<torch::Tensor, PoseState> PoseNetImpl::forward(const torch::Tensor& fr
     x = h;
   }
   const torch::Tensor raw = out_conv_->forward(x).mean({2, 3});
-  torch::Tensor pose_vec = config_.pose_translation_scale == config_.pose_scale
-                               ? raw * config_.pose_scale
-                               : torch::cat({raw.narrow(1, 0, 3) * config_.pose_translation_scale,
-                                             raw.narrow(1, 3, 3) * config_.pose_scale},
-                                            1);
+  // [t, r]: translations and rotations have their own output scales (equal in the released code).
+  torch::Tensor pose_vec = torch::cat(
+      {raw.narrow(1, 0, 3) * config_.pose_translation_scale, raw.narrow(1, 3, 3) * config_.pose_scale}, 1);
   return {pose_vec, std::move(next)};
 }
 

@@ -244,6 +244,11 @@ std::pair<torch::Tensor, torch::Tensor> GtInverse(const torch::Tensor& inv_depth
   const auto inv_gt = torch::where(gt > 0, 1.0 / gt.clamp_min(1e-6), torch::zeros_like(gt));
   return {inv_gt, valid};
 }
+
+// log(1/Z_gt) where the ground truth is known, 0 elsewhere (masked out by `valid` downstream).
+torch::Tensor LogOfKnown(const torch::Tensor& inv_gt, const torch::Tensor& valid) {
+  return torch::log(torch::where(valid > 0, inv_gt, torch::ones_like(inv_gt)));
+}
 }  // namespace
 
 torch::Tensor InverseDepthL1(const torch::Tensor& inv_depth, const torch::Tensor& gt_depth) {
@@ -253,8 +258,7 @@ torch::Tensor InverseDepthL1(const torch::Tensor& inv_depth, const torch::Tensor
 
 torch::Tensor LogDepthL1(const torch::Tensor& inv_depth, const torch::Tensor& gt_depth) {
   const auto [inv_gt, valid] = GtInverse(inv_depth, gt_depth);
-  const auto log_gt = torch::log(torch::where(valid > 0, inv_gt, torch::ones_like(inv_gt)));
-  return PerSampleMaskedMean((torch::log(inv_depth) - log_gt).abs(), valid).mean();
+  return PerSampleMaskedMean((torch::log(inv_depth) - LogOfKnown(inv_gt, valid)).abs(), valid).mean();
 }
 
 torch::Tensor GradientSimilarity(const torch::Tensor& inv_depth, const torch::Tensor& gt_depth,
@@ -263,7 +267,7 @@ torch::Tensor GradientSimilarity(const torch::Tensor& inv_depth, const torch::Te
   torch::Tensor pred = inv_depth, inv_gt = inv_gt_raw;
   if (kind == DepthLossKind::kLogL1) {
     pred = torch::log(inv_depth);
-    inv_gt = torch::log(torch::where(valid > 0, inv_gt_raw, torch::ones_like(inv_gt_raw)));
+    inv_gt = LogOfKnown(inv_gt_raw, valid);
   }
   TORCH_CHECK(!spacings.empty(), "GradientSimilarity needs at least one spacing");
   const int64_t H = inv_depth.size(3), W = inv_depth.size(4);

@@ -140,13 +140,11 @@ LossTerms TrainingLoss(model::DepthNet& depth, model::PoseNet& pose, const Train
       geometry::RefineConsecutivePoses(batch.images, 1.0 / xi_fw.detach(), P_fw, batch.K, refine);
   // The reversed sequence's poses are the inverses of the forward ones: row k of S_bw maps original frame
   // T-1-k into T-k, i.e. P_bw[k] = P_fw[T-k]^-1 (k >= 1). One refinement serves both directions.
-  const int64_t T_len = batch.images.size(1);
-  std::vector<torch::Tensor> bw_rows = {P_fw_ref.select(1, 0)};
-  for (int64_t k = 1; k < T_len; ++k) bw_rows.push_back(geometry::SE3Inverse(P_fw_ref.select(1, T_len - k)));
-  const auto P_bw_ref = torch::stack(bw_rows, 1);
+  const int64_t T = batch.images.size(1);
+  const auto P_bw_ref = torch::cat(
+      {P_fw_ref.narrow(1, 0, 1), geometry::SE3Inverse(P_fw_ref.narrow(1, 1, T - 1).flip({1}))}, 1);
   LossTerms terms = ComputeLosses(batch.images, xi_fw, P_fw_ref, xi_bw, P_bw_ref, batch.K, batch.depth, options);
   // Pose net towards the refined poses: frames >= 1 (frame 0 is identity by definition).
-  const int64_t T = batch.images.size(1);
   const auto target = torch::cat({geometry::MatrixToPoseVec(P_fw_ref, rotation),
                                   geometry::MatrixToPoseVec(P_bw_ref, rotation)}, 0).narrow(1, 1, T - 1);
   const auto pred = torch::cat({out.forward.pose_vec, out.backward.pose_vec}, 0).narrow(1, 1, T - 1);
