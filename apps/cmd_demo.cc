@@ -299,7 +299,7 @@ int Run(int argc, char** argv) {
   runner.Add("inspect checkpoint", rdvo + " inspect " + ckpt, 0.2);
   const std::string pred = Quote((out / "pred").string());
   runner.Add("infer", rdvo + " infer --checkpoint " + ckpt + " --input " + Quote(infer_input) +
-                          (infer_calib.empty() || !fs::exists(infer_calib) && !synthetic ? std::string()
+                          (infer_calib.empty() || (!fs::exists(infer_calib) && !synthetic) ? std::string()
                                                                                          : " --calib " + Quote(infer_calib)) +
                           " --out " + pred,
              1);

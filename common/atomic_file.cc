@@ -53,6 +53,7 @@ std::string TempPathFor(const std::string& path, bool keep_extension) {
 }
 
 void SyncDirectory(const std::string& dir) { FsyncPath(dir, dir); }
+void SyncFile(const std::string& path) { FsyncPath(path, path); }
 
 AtomicFile::AtomicFile(std::string path, Durability durability)
     : path_(std::move(path)), temp_path_(TempPathFor(path_)), durability_(durability) {

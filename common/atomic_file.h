@@ -67,6 +67,8 @@ void CommitDirectory(const std::string& temp_dir, const std::string& path, Durab
 
 // fsync of a directory (makes renames and creations inside it durable). Throws naming the directory.
 void SyncDirectory(const std::string& dir);
+// fsync of an existing file (for data written with kNoSync that must become durable later).
+void SyncFile(const std::string& path);
 
 // Appends `line` + '\n' to `path` (created if missing) with one write(2) on an O_APPEND descriptor, so
 // concurrent appenders never interleave within a line; every error throws naming the file. Not synced.

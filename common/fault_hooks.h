@@ -13,8 +13,14 @@
 //                                                      trainer_state.json and the rename are not done
 //                                      ckpt-latest     trainer: the new ckpt dir is in place, `latest`
 //                                                      is not yet updated
+//                                      ckpt-flush      trainer, stop-signal checkpoint only: complete
+//                                                      and named by `latest`, not yet fsync'd
 //                                      shard-write     preprocess: one drive is in the shard's temp
 //                                                      file, the shard is not finished/renamed
+//   RDVO_TEST_SIGNAL_AT=<point>      On arrival at <point>, raise(SIGUSR1) in this process: a stop
+//                                    signal that reaches one rank at an exact point. Points:
+//                                      after-sync:<k>  trainer, global step k, just after the
+//                                                      allreduce that agrees on stopping
 //   RDVO_TEST_HOOK_RANK=<r>          Only the MPI rank r takes the hooks (default: every rank).
 //   RDVO_TEST_NAN_AT_STEP=<k>        Trainer: the loss of global step k becomes NaN on the hooked rank
 //                                    (RDVO_TEST_NAN_WHERE=input poisons the input images instead, so
@@ -24,6 +30,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <csignal>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -78,6 +85,13 @@ inline void PausePoint(const std::string& point, int rank = -1) {
   std::fflush(stderr);
   for (int i = 0; i < 3000; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
   _exit(86);
+}
+
+// See the file comment (RDVO_TEST_SIGNAL_AT). Cheap when unset.
+inline void SignalPoint(const std::string& point, int rank = -1) {
+  const char* spec = std::getenv("RDVO_TEST_SIGNAL_AT");
+  if (!spec || point != spec || !HookedRank(rank)) return;
+  std::raise(SIGUSR1);
 }
 
 // True when the trainer should poison global step `step` on `rank` (RDVO_TEST_NAN_AT_STEP).

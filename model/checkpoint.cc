@@ -27,8 +27,9 @@ std::shared_ptr<torch::nn::Module> Wrap(const DepthNet& depth, const PoseNet& po
 // write (disk full) thrown through its writer callback would escape a destructor and terminate the
 // process; here the callback never fails towards libtorch: it records the first error, and the caller
 // rethrows it once save_to has returned. The AtomicFile removes its temporary on every failure path.
-void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::string& path) {
-  files::AtomicFile file(path);
+void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::string& path,
+                        files::Durability durability) {
+  files::AtomicFile file(path, durability);
   std::exception_ptr error;
   archive.save_to([&](const void* data, size_t n) -> size_t {
     if (!error && n > 0) {
@@ -44,9 +45,12 @@ void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::str
   file.Commit();
 }
 
-void WriteJsonAtomic(const std::string& path, const nlohmann::json& j) { files::WriteFileAtomic(path, j.dump(2) + "\n"); }
+void WriteJsonAtomic(const std::string& path, const nlohmann::json& j, files::Durability durability) {
+  files::WriteFileAtomic(path, j.dump(2) + "\n", durability);
+}
 
-void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet& depth, const PoseNet& pose) {
+void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet& depth, const PoseNet& pose,
+               files::Durability durability) {
   config.Check();
   CheckConfigMatches(config, depth->config(), "SaveModel(" + dir + "): depth net");
   CheckConfigMatches(config, pose->config(), "SaveModel(" + dir + "): pose net");
@@ -58,7 +62,7 @@ void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet
   try {
     torch::serialize::OutputArchive archive;
     Wrap(depth, pose)->save(archive);
-    SaveArchiveChecked(archive, model_path);
+    SaveArchiveChecked(archive, model_path, durability);
   } catch (const c10::Error& e) {
     throw std::runtime_error("cannot write " + model_path + ": " + e.what_without_backtrace());
   }
@@ -76,7 +80,7 @@ void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet
     if (!j.is_object()) j = nlohmann::json::object();
   }
   j["model"] = config.ToJson();
-  WriteJsonAtomic(config_path, j);
+  WriteJsonAtomic(config_path, j, durability);
 }
 
 ModelConfig LoadModelConfig(const std::string& dir) {

@@ -11,6 +11,7 @@
 
 #include <string>
 
+#include "common/atomic_file.h"
 #include "model/config.h"
 #include "model/depth_net.h"
 #include "model/pose_net.h"
@@ -21,7 +22,10 @@ class OutputArchive;
 
 namespace rdvo::model {
 
-void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet& depth, const PoseNet& pose);
+// `durability`: files::Durability::kNoSync only for a caller that syncs the files itself later (the
+// trainer's stop-signal checkpoint, train/checkpoint_dir.h).
+void SaveModel(const std::string& dir, const ModelConfig& config, const DepthNet& depth, const PoseNet& pose,
+               files::Durability durability = files::Durability::kSync);
 
 struct LoadedModel {
   ModelConfig config;
@@ -41,9 +45,11 @@ void CheckConfigMatches(const ModelConfig& expected, const ModelConfig& found, c
 // Saves a torch archive to `path` (files::AtomicFile: temp name, fsync, rename) with every write checked: a full disk or an
 // I/O error throws std::runtime_error naming the file and the OS cause instead of terminating the
 // process (libtorch 1.13 finishes the zip in a destructor).
-void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::string& path);
+void SaveArchiveChecked(torch::serialize::OutputArchive& archive, const std::string& path,
+                        files::Durability durability = files::Durability::kSync);
 
 // dump(2) + "\n" through files::WriteFileAtomic (common/atomic_file.h: temp name, fsync, rename).
-void WriteJsonAtomic(const std::string& path, const nlohmann::json& j);
+void WriteJsonAtomic(const std::string& path, const nlohmann::json& j,
+                     files::Durability durability = files::Durability::kSync);
 
 }  // namespace rdvo::model

@@ -127,6 +127,7 @@ TEST(FaultNan, OneRankNonFiniteSkipsTheStepEverywhere) {
         int lines = 0, skipped_lines = 0;
         while (std::getline(m, line)) {
           const auto j = nlohmann::json::parse(line);
+          if (j.contains("event")) continue;  // the "finished" record
           ++lines;
           if (j.at("skipped").get<bool>()) {
             ++skipped_lines;

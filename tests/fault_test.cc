@@ -5,7 +5,10 @@
 //  * HungRankWatchdog: a rank that stops (alive, never reaching the allreduce) ends the job after
 //    --collective-timeout.
 //  * SigtermToMpirun: SIGTERM to mpirun (with OMPI_MCA_odls_base_sigkill_timeout=10) -> agreed checkpoint,
-//    ranks exit 0; resume is exact.
+//    ranks exit 0, metrics.jsonl records the stop; resume is exact.
+//  * StopCheckpointKilledInFlush: SIGUSR1 (forwarded by mpirun to the ranks) -> the stop-signal
+//    checkpoint; rank 0 is killed after it is complete and named by `latest` but before any fsync
+//    (train/checkpoint_dir.h, kVisibleFirst): it loads and resume is exact.
 //  * CheckpointWriteInterrupted: kill -9 inside SaveCheckpoint (before the rename / before `latest`):
 //    `latest` names a complete checkpoint that loads; resume from the out dir is exact.
 //  * PreprocessKilledMidShard: no partial shard under its final name; the rerun reuses the complete
@@ -179,6 +182,12 @@ void ExpectSameWeights(const fs::path& a, const fs::path& b) {
   EXPECT_GT(compared, 10);
 }
 
+// Lines in a run's metrics.jsonl so far (0 before it exists).
+int64_t MetricsLines(const fs::path& out) {
+  const std::string m = ReadText(out / "metrics.jsonl");
+  return std::count(m.begin(), m.end(), '\n');
+}
+
 int64_t StepOf(const fs::path& ckpt) {
   return nlohmann::json::parse(ReadText(ckpt / "trainer_state.json")).at("global_step").get<int64_t>();
 }
@@ -250,25 +259,57 @@ TEST_F(FaultTest, HungRankWatchdog) {
 TEST_F(FaultTest, SigtermToMpirun) {
   const fs::path out = tmp_ / "run";
   Background job(TrainCmd(out, 500, "", "OMPI_MCA_odls_base_sigkill_timeout=10 "), tmp_ / "job.log");
-  auto lines = [&] {
-    const std::string m = ReadText(out / "metrics.jsonl");
-    return std::count(m.begin(), m.end(), '\n');
-  };
-  ASSERT_TRUE(WaitFor([&] { return lines() >= 2; }, 90)) << job.Log();
+  ASSERT_TRUE(WaitFor([&] { return MetricsLines(out) >= 2; }, 90)) << job.Log();
   ASSERT_EQ(kill(job.pid(), SIGTERM), 0);
   const int code = job.Wait(60);
   ASSERT_NE(code, -1) << job.Log();
   // Open MPI's mpirun reports 1 when it was told to terminate, even though every rank exited 0 after
-  // the checkpoint; the ranks' clean exit is what the log shows.
-  std::printf("SIGTERM to mpirun: exit %d\n", code);
+  // the checkpoint. What the ranks print now need not reach the log (mpirun's main thread sleeps
+  // through its kill sequence instead of reading their output), so the record is metrics.jsonl's.
   const std::string log = job.Log();
-  EXPECT_NE(log.find("rdvo train: stopped by signal at step"), std::string::npos) << log;
+  std::printf("SIGTERM to mpirun: exit %d; the ranks' last line %s forwarded\n", code,
+              log.find("rdvo train: stopped by signal at step") == std::string::npos ? "was not" : "was");
   EXPECT_EQ(log.find("rank 1):"), std::string::npos) << log;  // no error from any rank
+  EXPECT_EQ(log.find("rank 0):"), std::string::npos) << log;
   const fs::path ckpt = train::ResolveCheckpoint(out.string());
   const int64_t step = StepOf(ckpt);
   EXPECT_GE(step, 2);
   EXPECT_LT(step, 500);
+  nlohmann::json last;
+  {
+    std::ifstream m(out / "metrics.jsonl");
+    for (std::string line; std::getline(m, line);) last = nlohmann::json::parse(line);
+  }
+  EXPECT_EQ(last.value("event", ""), "stopped") << last;
+  EXPECT_EQ(last.value("signal", ""), "SIGTERM") << last;
+  EXPECT_EQ(last.value("step", -1), step) << last;
+  EXPECT_EQ(fs::path(last.value("checkpoint", "")), ckpt) << last;
   ASSERT_NO_THROW(model::LoadModel(ckpt.string()));
+  const auto r = RunCommand(TrainCmd(out, step + 2, "--resume " + Q(out)));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  ExpectSameWeights(train::ResolveCheckpoint(out.string()), Reference(step + 2));
+}
+
+TEST_F(FaultTest, StopCheckpointKilledInFlush) {
+  const fs::path out = tmp_ / "run", marker = tmp_ / "marker";
+  Background job(TrainCmd(out, 500, "",
+                          "RDVO_TEST_PAUSE_AT=ckpt-flush RDVO_TEST_HOOK_RANK=0 RDVO_TEST_HOOK_MARKER=" + Q(marker)),
+                 tmp_ / "job.log");
+  ASSERT_TRUE(WaitFor([&] { return MetricsLines(out) >= 2; }, 90)) << job.Log();
+  ASSERT_EQ(kill(job.pid(), SIGUSR1), 0);  // mpirun forwards SIGUSR1 to every rank
+  ASSERT_TRUE(WaitFor([&] { return fs::exists(marker); }, 90)) << job.Log();
+  ASSERT_EQ(kill(MarkerPid(marker), SIGKILL), 0);
+  ASSERT_NE(job.Wait(30), -1) << job.Log();
+  // Complete and named by `latest` before the flush began: nothing of it is missing.
+  const std::string name = ReadText(out / "latest");
+  ASSERT_EQ(name.size(), 14u) << name;
+  const fs::path ckpt = out / name.substr(0, 13);
+  EXPECT_EQ(train::ResolveCheckpoint(out.string()), ckpt.string());
+  const int64_t step = StepOf(ckpt);
+  EXPECT_GE(step, 2);
+  EXPECT_LT(step, 500);
+  ASSERT_NO_THROW(model::LoadModel(ckpt.string()));
+  for (const auto& n : List(out)) EXPECT_EQ(n.find(".tmp"), std::string::npos) << Join(List(out));
   const auto r = RunCommand(TrainCmd(out, step + 2, "--resume " + Q(out)));
   ASSERT_EQ(r.exit_code, 0) << r.output;
   ExpectSameWeights(train::ResolveCheckpoint(out.string()), Reference(step + 2));

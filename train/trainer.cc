@@ -16,12 +16,12 @@
 #include <limits>
 #include <numeric>
 #include <random>
-#include <regex>
 #include <sstream>
 #include <stdexcept>
 
 #include "common/atomic_file.h"
 #include "common/fault_hooks.h"
+#include "common/progress_line.h"
 #include "geometry/direct_align.h"
 #include "geometry/se3.h"
 #include "model/checkpoint.h"
@@ -222,58 +222,6 @@ void InstallStopSignalHandlers() {
 bool StopRequested() { return g_stop_signal != 0; }
 void ClearStopRequest() { g_stop_signal = 0; }
 
-namespace {
-// The newest complete checkpoint (a `ckpt-N` dir, or a `.ckpt-N.old` left by a kill while a checkpoint
-// of the same step was being replaced, with trainer_state.json) in `out`, or "" when there is none.
-std::string NewestCompleteCheckpoint(const fs::path& out) {
-  const std::regex re(R"((\.)?ckpt-(\d+)(\.old)?)");
-  std::string best;
-  long long best_step = -1;
-  bool best_old = true;
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(out, ec)) {
-    std::smatch m;
-    const std::string n = e.path().filename().string();
-    if (!std::regex_match(n, m, re) || m[1].matched != m[3].matched) continue;
-    if (!fs::exists(e.path() / "trainer_state.json")) continue;
-    const long long step = std::stoll(m[2]);
-    const bool is_old = m[3].matched;
-    if (step > best_step || (step == best_step && best_old && !is_old)) {
-      best = e.path().string();
-      best_step = step;
-      best_old = is_old;
-    }
-  }
-  return best;
-}
-}  // namespace
-
-std::string ResolveCheckpoint(const std::string& path) {
-  const fs::path p(path);
-  if (fs::exists(p / "trainer_state.json")) return p.string();
-  if (fs::exists(p / "latest")) {
-    std::ifstream in(p / "latest");
-    std::string name;
-    std::getline(in, name);
-    if (name.empty()) throw std::runtime_error((p / "latest").string() + ": empty");
-    const fs::path dir = p / name;
-    if (fs::exists(dir / "trainer_state.json")) return dir.string();
-    // Only possible after a kill between the two renames of SaveCheckpoint's same-step replacement
-    // (or after someone deleted the dir): take the newest complete checkpoint instead.
-    const std::string fallback = NewestCompleteCheckpoint(p);
-    if (fallback.empty())
-      throw std::runtime_error((p / "latest").string() + " names " + dir.string() +
-                               ", which has no trainer_state.json, and " + p.string() +
-                               " holds no other complete checkpoint");
-    LOG(WARNING) << (p / "latest").string() << " names " << dir.string()
-                 << ", which is not a complete checkpoint; resuming from " << fallback << " instead";
-    return fallback;
-  }
-  throw std::runtime_error("no training checkpoint at " + path +
-                           " (expected a checkpoint directory with trainer_state.json, or an output directory "
-                           "with a `latest` file)");
-}
-
 Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::shared_ptr<const WindowSource> train,
                  std::shared_ptr<const WindowSource> val, const Communicator& comm, std::string out_dir,
                  const std::string& resume)
@@ -344,9 +292,7 @@ Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::sha
                                  std::strerror(errno ? errno : EIO));
     }
     fs::remove(probe, ec);
-    const std::regex stale(R"(\.ckpt-\d+\.tmp)");
-    for (const auto& e : fs::directory_iterator(out_dir_, ec))
-      if (std::regex_match(e.path().filename().string(), stale)) fs::remove_all(e.path(), ec);
+    RemoveStaleCheckpointTemps(out_dir_);
   }
   comm_.Barrier();
 }
@@ -451,6 +397,7 @@ Trainer::StepLog Trainer::Step() {
     scalars.push_back(it == terms.terms.end() ? 0.0 : it->second.item<double>());
   }
   const auto r = sync_->Synchronize(scalars, local_bad, StopRequested());
+  fault::SignalPoint("after-sync:" + std::to_string(global_step_ + 1), comm_.rank());
   if (!r.skip) {
     current_lr_ = ScheduledLr(options_.lr, options_.lr_schedule, options_.warmup_steps, options_.lr_min_factor,
                               global_step_, TotalSteps());
@@ -476,7 +423,11 @@ Trainer::StepLog Trainer::Step() {
     if (terms.terms.count(TermNames()[k])) log.terms[TermNames()[k]] = r.scalars[k];
   log.step_seconds = Now() - t0;
   log.allreduce_seconds = r.allreduce_seconds;
-  if (r.stop) g_stop_signal = g_stop_signal ? g_stop_signal : SIGTERM;  // every rank stops at this step
+  // Every rank stops after this step exactly when one rank had the signal before the allreduce. A
+  // signal that arrives after it is carried by the next step's: Run() must never act on the local
+  // flag, or the rank that saw it would enter the checkpoint's collectives while the others enter
+  // the next step's allreduce (a deadlock, seen as a lost checkpoint under SIGTERM to mpirun).
+  stop_agreed_ = r.stop;
   return log;
 }
 
@@ -512,38 +463,30 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
                 log.step_seconds, 100.0 * log.allreduce_seconds / std::max(1e-12, log.step_seconds),
                 FormatDuration(eta).c_str(), log.skipped ? " | SKIPPED (non-finite)" : "");
   s << buf;
-  std::printf("%s\n", s.str().c_str());
-  std::fflush(stdout);
+  console::PrintProgressLine(s.str());  // never blocks the step (common/progress_line.h)
 }
 
-std::string Trainer::SaveCheckpoint() {
+void Trainer::LogEvent(const json& event) const {
+  files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), event.dump());
+}
+
+std::string Trainer::SaveCheckpoint(CheckpointOrder order) {
   comm_.AverageBuffers(*depth_);  // identical already (synchronised every step); makes it explicit
   comm_.AverageBuffers(*pose_);
-  char name[64];
-  std::snprintf(name, sizeof(name), "ckpt-%08ld", static_cast<long>(global_step_));
-  const fs::path final_dir = fs::path(out_dir_) / name;
+  std::string final_dir = (fs::path(out_dir_) / CheckpointName(global_step_)).string();
   if (comm_.is_root()) {
-    // Crash safety: everything goes into a hidden temp dir; trainer_state.json (what marks a complete
-    // checkpoint, see ResolveCheckpoint) is written last; the dir is renamed into place in one step and
-    // only then does `latest` (itself written via temp + rename) name it. A kill at any point leaves
-    // `latest` naming a complete checkpoint. Errors (disk full, unwritable dir) remove the temp dir and
-    // throw naming the path and the cause; the previous checkpoints are untouched.
-    const fs::path tmp = fs::path(out_dir_) / (std::string(".") + name + ".tmp");
-    std::error_code ec;
-    try {
-      fs::remove_all(tmp, ec);
-      fs::create_directories(tmp);
-      model::SaveModel(tmp.string(), model_config_, depth_, pose_);
+    final_dir = CommitCheckpoint(out_dir_, global_step_, order, [&](const std::string& dir, files::Durability d) {
+      const fs::path tmp(dir);
+      model::SaveModel(dir, model_config_, depth_, pose_, d);
       {
         // Not archive.save_to(path): a full disk would terminate the process (see checkpoint.h).
-        const std::string opt_path = (tmp / "optimizer.pt").string();
         torch::serialize::OutputArchive archive;
         optimizer_->save(archive);
-        model::SaveArchiveChecked(archive, opt_path);
+        model::SaveArchiveChecked(archive, (tmp / "optimizer.pt").string(), d);
       }
       json config = ReadJson((tmp / "config.json").string());
       config["train"] = options_.ToJson();
-      model::WriteJsonAtomic((tmp / "config.json").string(), config);
+      model::WriteJsonAtomic((tmp / "config.json").string(), config, d);
       fault::PausePoint("ckpt-write");  // test hook: killed here, nothing under the final name yet
       json state;
       state["epoch"] = epoch_;
@@ -566,30 +509,12 @@ std::string Trainer::SaveCheckpoint() {
       }
       state["last_metrics"] = last_metrics_;
       state["config"] = {{"model", model_config_.ToJson()}, {"train", options_.ToJson()}};
-      model::WriteJsonAtomic((tmp / "trainer_state.json").string(), state);
-      // Replacing a checkpoint of the same step (e.g. a resumed run that ends where it started): move
-      // the old one aside first, so a kill between the renames leaves it as `.<name>.old`, which
-      // ResolveCheckpoint still finds.
-      const fs::path old = fs::path(out_dir_) / (std::string(".") + name + ".old");
-      const bool replacing = fs::exists(final_dir);
-      if (replacing) {
-        fs::remove_all(old, ec);
-        fs::rename(final_dir, old);
-      }
-      // Every file inside was fsync'd when written; this syncs the dir's entries, renames it and syncs
-      // out_dir, so `latest` can never name a checkpoint that a power loss would take back.
-      files::CommitDirectory(tmp.string(), final_dir.string());
-      fault::PausePoint("ckpt-latest");  // test hook: the new dir is complete, `latest` is not updated yet
-      files::WriteFileAtomic((fs::path(out_dir_) / "latest").string(), std::string(name) + "\n");
-      if (replacing) fs::remove_all(old, ec);
-    } catch (const std::exception& e) {
-      fs::remove_all(tmp, ec);
-      throw std::runtime_error("cannot write checkpoint " + final_dir.string() + ": " + e.what() +
-                               " (the previous checkpoints and `latest` are unchanged)");
-    }
+      // Written last: what marks a complete checkpoint (ResolveCheckpoint).
+      model::WriteJsonAtomic((tmp / "trainer_state.json").string(), state, d);
+    });
   }
   comm_.Barrier();
-  return final_dir.string();
+  return final_dir;
 }
 
 int64_t Trainer::TotalSteps() const {
@@ -616,21 +541,43 @@ Trainer::Summary Trainer::Run() {
         json line = {{"step", global_step_}, {"val", m}};
         files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), line.dump());
         if (!options_.quiet) {
-          std::printf("validation at step %ld:", static_cast<long>(global_step_));
-          for (const auto& [k, v] : m) std::printf(" %s=%.4g", k.c_str(), v);
-          std::printf("\n");
-          std::fflush(stdout);
+          std::ostringstream v;
+          v << "validation at step " << global_step_ << ":";
+          for (const auto& [k, value] : m) {
+            char buf[96];
+            std::snprintf(buf, sizeof(buf), " %s=%.4g", k.c_str(), value);
+            v << buf;
+          }
+          console::PrintProgressLine(v.str());
         }
         last_metrics_["val"] = m;
       }
       comm_.Barrier();
     }
-    if (StopRequested()) {
+    if (stop_agreed_) {
+      // The grace period before SIGKILL may be short (see checkpoint_dir.h): complete and named by
+      // `latest` first, flushed to disk after.
       summary.stopped_by_signal = true;
-      summary.last_checkpoint = SaveCheckpoint();
+      const double t0 = Now();
+      summary.last_checkpoint = SaveCheckpoint(CheckpointOrder::kVisibleFirst);
       saved_now = true;
-      if (comm_.is_root())
-        LOG(INFO) << "stop signal: checkpoint written to " << summary.last_checkpoint << " at step " << global_step_;
+      if (comm_.is_root()) {
+        const double seconds = Now() - t0;
+        // The record of where and why the run stopped. Not only stdout: mpirun stops forwarding the
+        // ranks' output once it is itself terminating, so a line printed now may never arrive.
+        const int sig = g_stop_signal;
+        const std::string name = sig == 0        ? "another rank's"
+                                 : sig == SIGTERM ? "SIGTERM"
+                                 : sig == SIGUSR1 ? "SIGUSR1"
+                                                  : "signal " + std::to_string(sig);
+        LogEvent({{"event", "stopped"},
+                  {"signal", name},
+                  {"step", global_step_},
+                  {"checkpoint", summary.last_checkpoint},
+                  {"checkpoint_seconds", seconds}});
+        LOG(INFO) << "stop signal: checkpoint written to " << summary.last_checkpoint << " at step " << global_step_
+                  << " (" << seconds << " s)";
+      }
       break;
     }
     if (options_.ckpt_every > 0 && global_step_ % options_.ckpt_every == 0) {
@@ -639,6 +586,8 @@ Trainer::Summary Trainer::Run() {
     }
   }
   if (!saved_now) summary.last_checkpoint = SaveCheckpoint();
+  if (comm_.is_root() && !summary.stopped_by_signal)
+    LogEvent({{"event", "finished"}, {"step", global_step_}, {"checkpoint", summary.last_checkpoint}});
   summary.steps = global_step_;
   summary.skipped_steps = skipped_steps_;
   return summary;

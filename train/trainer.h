@@ -1,5 +1,7 @@
 // The data-parallel trainer: S_fw and its reverse S_bw through the shared-weight nets, the paper's
 // losses, one fused gradient allreduce per step, Adam, atomic checkpoints and exact resume.
+// A checkpoint directory holds model.pt + config.json (model/) plus optimizer.pt and trainer_state.json;
+// its on-disk protocol (`latest`, temp dirs, durability order) is train/checkpoint_dir.h.
 //
 // Data parallelism: every rank holds the same weights (rank 0 broadcasts parameters and buffers at
 // start), reads its own windows (pipeline::DistributedSampler: an equal count per rank, batches built
@@ -25,6 +27,7 @@
 #include "model/pose_net.h"
 #include "pipeline/prefetcher.h"
 #include "pipeline/sampler.h"
+#include "train/checkpoint_dir.h"
 #include "train/comm.h"
 #include "train/losses.h"
 #include "train/train_options.h"
@@ -76,7 +79,8 @@ std::map<std::string, double> Evaluate(model::DepthNet& depth, model::PoseNet& p
                                        const LossOptions& options, geometry::RotationParam rotation,
                                        int64_t max_windows = 0);
 
-// SIGTERM / SIGUSR1 set a flag that the trainer exchanges in its next allreduce.
+// SIGTERM / SIGUSR1 set a flag that the trainer exchanges in its next allreduce; every rank stops
+// after the step whose allreduce carried it (never on its local flag alone).
 void InstallStopSignalHandlers();
 bool StopRequested();
 void ClearStopRequest();
@@ -108,7 +112,8 @@ class Trainer {
   // One step (exposed for tests); returns its log.
   StepLog Step();
   // Writes a checkpoint of the current state (rank 0 writes, every rank must call). Returns its path.
-  std::string SaveCheckpoint();
+  // `order`: see train/checkpoint_dir.h (kVisibleFirst for the stop-signal checkpoint).
+  std::string SaveCheckpoint(CheckpointOrder order = CheckpointOrder::kDurableFirst);
 
   model::DepthNet& depth() { return depth_; }
   model::PoseNet& pose() { return pose_; }
@@ -124,6 +129,9 @@ class Trainer {
   void LoadCheckpoint(const std::string& dir);
   TrainBatch NextBatch();
   void Log(const StepLog& log, double frames_per_s);
+  // Appends a line {"event": ...} to metrics.jsonl (rank 0): "stopped" (signal, step, checkpoint,
+  // checkpoint_seconds) or "finished" (step, checkpoint). Readers of step lines skip it (no step_time).
+  void LogEvent(const nlohmann::json& event) const;
   bool MultiViewNow() const { return epoch_ >= options_.consecutive_epochs; }
 
   TrainOptions options_;
@@ -140,6 +148,7 @@ class Trainer {
   int64_t step_in_epoch_ = 0;
   int64_t global_step_ = 0;
   int64_t skipped_steps_ = 0;
+  bool stop_agreed_ = false;  // the last step's allreduce: some rank had a stop signal
   int64_t steps_per_epoch_ = 0;
   int64_t window_frames_ = 0;  // frames per training window (for frames/s)
   std::unique_ptr<pipeline::DistributedSampler> sampler_;
@@ -152,9 +161,5 @@ class Trainer {
   double current_lr_ = 0;
   int64_t run_start_step_ = 0;
 };
-
-// Checkpoint helpers. A checkpoint directory holds model.pt + config.json (model/) plus
-// optimizer.pt and trainer_state.json; `latest` in the out dir names the newest one.
-std::string ResolveCheckpoint(const std::string& path);  // checkpoint dir, or out dir with `latest`
 
 }  // namespace rdvo::train

@@ -3,6 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <torch/torch.h>
 
 #include "model/config.h"
@@ -99,6 +102,49 @@ TEST(TrainerMpi, ParametersAndBuffersBitIdenticalAfterSteps) {
     comm.Barrier();
     if (comm.is_root()) std::filesystem::remove_all(out);
   }
+}
+
+// A stop signal that reaches one rank just after the allreduce of step 2 (RDVO_TEST_SIGNAL_AT): every
+// rank must stop together after step 3, whose allreduce carries it. Acting on the local flag at once
+// (the bug this guards) sends rank 1 into the checkpoint's collectives while rank 0 runs step 3: a
+// deadlock (ended by the watchdog below) or mismatched allreduces.
+TEST(TrainerMpi, StopSignalOnOneRankAfterTheAllreduceStopsEveryRankTogether) {
+  Communicator comm;
+  ASSERT_EQ(comm.world(), 2);
+  const char* scale = std::getenv("RDVO_TEST_TIMEOUT_SCALE");
+  SetCollectiveTimeout(60.0 * (scale ? std::atof(scale) : 1.0));
+  auto data = std::make_shared<VectorWindowSource>(Windows(4, 41));
+  std::string out = comm.is_root() ? std::string(rdvo::testing::TempDir("rdvo-mpi-stop").path()) : std::string();
+  comm.BroadcastString(out);
+  TrainOptions o = TrainOptions::Preset("paper");
+  o.max_steps = 8;
+  o.quiet = true;
+  setenv("RDVO_TEST_SIGNAL_AT", "after-sync:2", 1);
+  setenv("RDVO_TEST_HOOK_RANK", "1", 1);
+  InstallStopSignalHandlers();
+  Trainer t(o, Tiny(), data, nullptr, comm, out);
+  const auto s = t.Run();
+  unsetenv("RDVO_TEST_SIGNAL_AT");
+  unsetenv("RDVO_TEST_HOOK_RANK");
+  ClearStopRequest();
+  SetCollectiveTimeout(0);
+  EXPECT_TRUE(s.stopped_by_signal) << "rank " << comm.rank();
+  EXPECT_EQ(s.steps, 3) << "rank " << comm.rank();
+  auto mine = t.FlatState().contiguous();
+  auto root = mine.clone();
+  comm.Broadcast(root, 0);
+  EXPECT_TRUE(torch::equal(mine, root)) << "rank " << comm.rank();
+  if (comm.is_root()) {
+    EXPECT_EQ(ResolveCheckpoint(out), (std::filesystem::path(out) / "ckpt-00000003").string());
+    nlohmann::json last;
+    std::ifstream m(std::filesystem::path(out) / "metrics.jsonl");
+    for (std::string line; std::getline(m, line);) last = nlohmann::json::parse(line);
+    EXPECT_EQ(last.value("event", ""), "stopped") << last;
+    EXPECT_EQ(last.value("signal", ""), "another rank's") << last;  // rank 0 never had the signal
+    EXPECT_EQ(last.value("step", -1), 3) << last;
+  }
+  comm.Barrier();
+  if (comm.is_root()) std::filesystem::remove_all(out);
 }
 
 }  // namespace

@@ -123,13 +123,19 @@ TEST_F(TrainerTest, CheckpointHoldsEverythingAndResumeIsBitIdentical) {
   EXPECT_TRUE(config.contains("model"));
   EXPECT_EQ(config.at("train").at("preset").get<std::string>(), "paper");
   int lines = 0;
+  nlohmann::json last;
   std::ifstream metrics(b.path() / "metrics.jsonl");
   for (std::string line; std::getline(metrics, line);) {
-    const auto j = nlohmann::json::parse(line);
-    EXPECT_TRUE(j.at("loss").contains("reprojection"));
+    last = nlohmann::json::parse(line);
+    if (last.contains("event")) continue;
+    EXPECT_TRUE(last.at("loss").contains("reprojection"));
     ++lines;
   }
   EXPECT_EQ(lines, 2);
+  // The run's end is recorded as the last line: where and with which checkpoint.
+  EXPECT_EQ(last.value("event", ""), "finished") << last;
+  EXPECT_EQ(last.value("step", -1), 2);
+  EXPECT_EQ(last.value("checkpoint", ""), ck.string());
 
   Trainer resumed(Options(4), Tiny(), data, nullptr, comm, b.path().string(), b.path().string());
   EXPECT_EQ(resumed.global_step(), 2);
