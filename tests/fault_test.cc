@@ -275,11 +275,7 @@ TEST_F(FaultTest, SigtermToMpirun) {
   const int64_t step = StepOf(ckpt);
   EXPECT_GE(step, 2);
   EXPECT_LT(step, 500);
-  nlohmann::json last;
-  {
-    std::ifstream m(out / "metrics.jsonl");
-    for (std::string line; std::getline(m, line);) last = nlohmann::json::parse(line);
-  }
+  const nlohmann::json last = testing::LastJsonLine(out / "metrics.jsonl");
   EXPECT_EQ(last.value("event", ""), "stopped") << last;
   EXPECT_EQ(last.value("signal", ""), "SIGTERM") << last;
   EXPECT_EQ(last.value("step", -1), step) << last;

@@ -105,6 +105,14 @@ inline nlohmann::json RunJsonCommand(const std::string& cmd, const std::filesyst
   return j;
 }
 
+// The last line of a JSON-lines file (a run's metrics.jsonl), parsed; null when the file is empty.
+inline nlohmann::json LastJsonLine(const std::filesystem::path& path) {
+  nlohmann::json last;
+  std::ifstream in(path);
+  for (std::string line; std::getline(in, line);) last = nlohmann::json::parse(line);
+  return last;
+}
+
 // Expects f() to throw a std::exception whose message contains `needle`.
 template <typename F>
 void ExpectError(F f, const std::string& needle) {

@@ -53,6 +53,17 @@ const std::vector<std::string>& TermNames() {
   return names;
 }
 
+// " name=value" for every entry (%.4g): the loss terms of a progress line, the validation metrics.
+std::string FormatTerms(const std::map<std::string, double>& terms) {
+  std::string out;
+  for (const auto& [k, v] : terms) {
+    char buf[96];
+    std::snprintf(buf, sizeof(buf), " %s=%.4g", k.c_str(), v);
+    out += buf;
+  }
+  return out;
+}
+
 std::string Hex(const torch::Tensor& bytes) {
   const auto t = bytes.contiguous();
   const auto* p = t.data_ptr<uint8_t>();
@@ -453,11 +464,7 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
   const double eta = done > 0 ? elapsed / done * (total_steps - log.step) : NAN;
   std::ostringstream s;
   s << "epoch " << log.epoch + 1 << "/" << options_.epochs << " step " << log.step << "/" << total_steps;
-  for (const auto& [k, v] : log.terms) {
-    char buf[64];
-    std::snprintf(buf, sizeof(buf), " %s=%.4g", k.c_str(), v);
-    s << buf;
-  }
+  s << FormatTerms(log.terms);
   char buf[160];
   std::snprintf(buf, sizeof(buf), " | %.2f frames/s | step %.3fs (allreduce %.1f%%) | ETA %s%s", frames_per_s,
                 log.step_seconds, 100.0 * log.allreduce_seconds / std::max(1e-12, log.step_seconds),
@@ -542,13 +549,7 @@ Trainer::Summary Trainer::Run() {
         files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), line.dump());
         if (!options_.quiet) {
           std::ostringstream v;
-          v << "validation at step " << global_step_ << ":";
-          for (const auto& [k, value] : m) {
-            char buf[96];
-            std::snprintf(buf, sizeof(buf), " %s=%.4g", k.c_str(), value);
-            v << buf;
-          }
-          console::PrintProgressLine(v.str());
+          console::PrintProgressLine("validation at step " + std::to_string(global_step_) + ":" + FormatTerms(m));
         }
         last_metrics_["val"] = m;
       }

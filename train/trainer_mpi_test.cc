@@ -5,7 +5,6 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <torch/torch.h>
 
 #include "model/config.h"
@@ -136,9 +135,7 @@ TEST(TrainerMpi, StopSignalOnOneRankAfterTheAllreduceStopsEveryRankTogether) {
   EXPECT_TRUE(torch::equal(mine, root)) << "rank " << comm.rank();
   if (comm.is_root()) {
     EXPECT_EQ(ResolveCheckpoint(out), (std::filesystem::path(out) / "ckpt-00000003").string());
-    nlohmann::json last;
-    std::ifstream m(std::filesystem::path(out) / "metrics.jsonl");
-    for (std::string line; std::getline(m, line);) last = nlohmann::json::parse(line);
+    const nlohmann::json last = rdvo::testing::LastJsonLine(std::filesystem::path(out) / "metrics.jsonl");
     EXPECT_EQ(last.value("event", ""), "stopped") << last;
     EXPECT_EQ(last.value("signal", ""), "another rank's") << last;  // rank 0 never had the signal
     EXPECT_EQ(last.value("step", -1), 3) << last;
