@@ -54,7 +54,10 @@ DEFINE_int32(batch, 0, "train: windows per rank per step (0 = preset: paper 1, o
 DEFINE_double(lr, 0, "train: Adam learning rate (0 = preset: paper 2e-4, official 1e-4)");
 DEFINE_double(beta1, -1, "train: Adam beta1 (-1 = 0.9)");
 DEFINE_double(beta2, -1, "train: Adam beta2 (-1 = 0.999)");
-DEFINE_int64(ckpt_every, 0, "train: checkpoint every N steps (0 = only at the end and on SIGTERM/SIGUSR1)");
+DEFINE_int64(ckpt_every, 0, "train: also checkpoint every N steps (0 = off)");
+DEFINE_double(ckpt_minutes, 10, "train: checkpoint every M minutes of wall time (0 = off); besides these, a "
+              "checkpoint is written at the end and on SIGTERM/SIGUSR1/SIGINT");
+DEFINE_int32(keep_checkpoints, 3, "train: keep the newest N checkpoints in --out (0 = keep all)");
 DEFINE_int64(log_every, 1, "train: progress line every N steps (rank 0)");
 DEFINE_int64(val_every, 0, "train: with --val-data, depth metrics every N steps (0 = never)");
 DEFINE_bool(shuffle, true, "train: shuffle the windows every epoch (seeded)");
@@ -99,6 +102,8 @@ int Run(int argc, char** argv) {
     if (FLAGS_beta1 >= 0) o.beta1 = FLAGS_beta1;
     if (FLAGS_beta2 >= 0) o.beta2 = FLAGS_beta2;
     o.ckpt_every = FLAGS_ckpt_every;
+    o.ckpt_minutes = FLAGS_ckpt_minutes;
+    o.keep_checkpoints = FLAGS_keep_checkpoints;
     o.log_every = FLAGS_log_every;
     o.val_every = FLAGS_val_every;
     o.seed = FLAGS_seed;

@@ -440,7 +440,8 @@ int RunLearnBenchmark(const LearnBenchOptions& o) {
         << " --oversubscribe --bind-to none " << Quote(o.rdvo_bin) << " train --data " << Quote(data.train_shards)
         << " --out " << Quote((run_dir / "train").string()) << " --config " << run.config << " --preset "
         << run.preset << " --mode " << run.mode << " --max-steps " << run.steps << " --epochs 100000 --threads "
-        << o.threads << " --ckpt-every " << o.eval_every << " --seed " << o.seed << " --log-every 50";
+        << o.threads << " --ckpt-every " << o.eval_every
+        << " --ckpt-minutes 0 --keep-checkpoints 0 --seed " << o.seed << " --log-every 50";
     for (const auto& a : run.train_args) cmd << " " << a;
     std::printf("\nbench learn: run %s: %s\n", run.name.c_str(), cmd.str().c_str());
     std::fflush(stdout);

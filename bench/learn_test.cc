@@ -39,16 +39,18 @@ class LearningTest : public ::testing::Test {
 // held-out data: AbsRel 0.39, delta 0.31, t_err 36 %).
 constexpr int64_t kSupSteps = 600;
 constexpr double kSupAbsRel = 0.19, kSupA1 = 0.63, kSupTerr = 6.5;
-// Unsupervised, 1500 steps on 16 x 120 frames: median-scaled AbsRel 0.2953, t_err 5.35 %; the same model
-// untrained: AbsRel 0.4383, t_err 24.22 % (ratios 0.674 and 0.221). Unsupervised depth still learns little
-// (issue 13 is open on it): its bounds are the loosest the margin rule allows that an untrained model fails.
+// Unsupervised (flow consistency 0.5, the preset since lab notebook 7), 1500 steps on 16 x 120 frames:
+// median-scaled AbsRel 0.1975, delta 0.667, t_err 15.42 %; the same model untrained: AbsRel 0.4383,
+// t_err 24.23 % (ratios 0.451 and 0.636). With the paper's flow-consistency weight 0.05 the same test
+// measured AbsRel 0.2953 and t_err 5.35 %: the depth gain costs odometry on this data (BENCHMARKS.md).
 constexpr int64_t kUnsupSteps = 1500;
 constexpr double kUnsupLr = 1e-3;
-constexpr double kUnsupAbsRel = 0.43, kUnsupTerr = 8.0, kUnsupAbsRelGain = 0.97, kUnsupTerrGain = 0.35;
-// KITTI raw, 300 steps: photometric 0.1768 -> 0.0773 (x 0.437), LiDAR AbsRel 0.4368 -> 0.1343 (x 0.307).
+constexpr double kUnsupAbsRel = 0.28, kUnsupTerr = 22.0, kUnsupAbsRelGain = 0.65, kUnsupTerrGain = 0.91;
+// KITTI raw, 300 steps: photometric 0.1768 -> 0.0905 (x 0.512), LiDAR AbsRel 0.4368 -> 0.1785 (x 0.409)
+// (flow consistency 0.05 measured x 0.437 and x 0.307).
 constexpr int64_t kKittiSteps = 300;
-constexpr double kKittiPhotometricFactor = 0.63;
-constexpr double kKittiDepthFactor = 0.45;
+constexpr double kKittiPhotometricFactor = 0.73;
+constexpr double kKittiDepthFactor = 0.59;
 
 LearnDataOptions SmallData() {
   LearnDataOptions d;

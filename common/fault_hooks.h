@@ -15,6 +15,9 @@
 //                                                      is not yet updated
 //                                      ckpt-flush      trainer, stop-signal checkpoint only: complete
 //                                                      and named by `latest`, not yet fsync'd
+//                                      stop-ckpt       trainer: the ranks agreed to stop, the
+//                                                      stop-signal checkpoint is not begun (a
+//                                                      checkpoint too slow for the launcher's grace)
 //                                      shard-write     preprocess: one drive is in the shard's temp
 //                                                      file, the shard is not finished/renamed
 //   RDVO_TEST_SIGNAL_AT=<point>      On arrival at <point>, raise(SIGUSR1) in this process: a stop

@@ -11,7 +11,9 @@ if(TARGET rdvo_train_testing)
   add_executable(fault_test fault_test.cc)
   target_link_libraries(fault_test PRIVATE rdvo_train GTest::gtest GTest::gtest_main)
   rdvo_torch_target(fault_test)
-  foreach(case KillOneRank HungRankWatchdog SigtermToMpirun StopCheckpointKilledInFlush CheckpointWriteInterrupted
+  foreach(case KillOneRank HungRankWatchdog SigtermToMpirun CtrlCWithDefaultOpenMpiSettings
+          SigtermToMpirunWithAStopCheckpointTooSlowForTheGrace SigtermToOneRank
+          StopCheckpointKilledInFlush CheckpointWriteInterrupted
           UnwritableOutput
           DiskFullPreprocess DiskFullCheckpoint PreprocessKilledMidShard)
     add_test(NAME fault_${case} COMMAND fault_test --gtest_filter=FaultTest.${case})

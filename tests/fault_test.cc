@@ -6,6 +6,11 @@
 //    --collective-timeout.
 //  * SigtermToMpirun: SIGTERM to mpirun (with OMPI_MCA_odls_base_sigkill_timeout=10) -> agreed checkpoint,
 //    ranks exit 0, metrics.jsonl records the stop; resume is exact.
+//  * CtrlCWithDefaultOpenMpiSettings: SIGINT to mpirun's process group, no MCA settings -> mpirun's
+//    SIGTERM reaches the ranks, which checkpoint within its 1 s grace; resume is exact.
+//  * SigtermToMpirunWithAStopCheckpointTooSlowForTheGrace: the stop checkpoint hangs, mpirun SIGKILLs
+//    the ranks: the last periodic --ckpt-minutes checkpoint survives and resumes exactly.
+//  * SigtermToOneRank: SIGTERM to one rank's pid -> both ranks stop together, exit 0; resume is exact.
 //  * StopCheckpointKilledInFlush: SIGUSR1 (forwarded by mpirun to the ranks) -> the stop-signal
 //    checkpoint; rank 0 is killed after it is complete and named by `latest` but before any fsync
 //    (train/checkpoint_dir.h, kVisibleFirst): it loads and resume is exact.
@@ -80,8 +85,10 @@ class Background {
     }
   }
   pid_t pid() const { return pid_; }
-  // Waits up to `seconds`; returns the exit code (128 + signal), or -1 on timeout.
+  // Waits up to `seconds` (times RDVO_TEST_TIMEOUT_SCALE); returns the exit code (128 + signal), or -1
+  // on timeout.
   int Wait(double seconds) {
+    seconds *= testing::TimeoutScale();
     const auto t0 = Clock::now();
     while (!done_) {
       int status = 0;
@@ -105,9 +112,10 @@ class Background {
   int code_ = -1;
 };
 
-// Polls until `pred` holds or `seconds` pass.
+// Polls until `pred` holds or `seconds` (times RDVO_TEST_TIMEOUT_SCALE) pass.
 template <typename F>
 bool WaitFor(F pred, double seconds) {
+  seconds *= testing::TimeoutScale();
   const auto t0 = Clock::now();
   while (!pred()) {
     if (Since(t0) > seconds) return false;
@@ -222,7 +230,7 @@ TEST_F(FaultTest, KillOneRank) {
   ASSERT_NE(code, -1) << "the job still runs 30 s after kill -9 of one rank\n" << job.Log();
   std::printf("kill -9 of rank 1: mpirun exited with %d after %.2f s\n", code, seconds);
   EXPECT_NE(code, 0) << job.Log();
-  EXPECT_LT(seconds, 10.0);
+  EXPECT_LT(seconds, 10.0 * testing::TimeoutScale());
   // The last complete checkpoint is step 4, named by `latest`, and it loads.
   EXPECT_EQ(ReadText(out / "latest"), "ckpt-00000004\n");
   const fs::path last = train::ResolveCheckpoint(out.string());
@@ -249,7 +257,7 @@ TEST_F(FaultTest, HungRankWatchdog) {
   ASSERT_NE(code, -1) << "a hung rank kept the job alive for 40 s despite --collective-timeout 3\n" << job.Log();
   std::printf("hung rank 1: mpirun exited with %d %.2f s after the rank stopped\n", code, seconds);
   EXPECT_NE(code, 0);
-  EXPECT_LT(seconds, 20.0);
+  EXPECT_LT(seconds, 20.0 * testing::TimeoutScale());
   EXPECT_NE(job.Log().find("rank 0 blocked in MPI_Allreduce for more than 3 s"), std::string::npos) << job.Log();
 }
 
@@ -284,6 +292,108 @@ TEST_F(FaultTest, SigtermToMpirun) {
   const auto r = RunCommand(TrainCmd(out, step + 2, "--resume " + Q(out)));
   ASSERT_EQ(r.exit_code, 0) << r.output;
   ExpectSameWeights(train::ResolveCheckpoint(out.string()), Reference(step + 2));
+}
+
+// The ranks' pids: mpirun's child processes (Open MPI starts local ranks directly, each in its own
+// process group).
+std::vector<pid_t> ChildPids(pid_t parent) {
+  std::vector<pid_t> pids;
+  for (const auto& e : fs::directory_iterator("/proc")) {
+    const std::string name = e.path().filename().string();
+    if (name.find_first_not_of("0123456789") != std::string::npos) continue;
+    std::ifstream in(e.path() / "stat");
+    std::string stat;
+    std::getline(in, stat);
+    const size_t close = stat.rfind(')');  // "pid (comm) state ppid ..."; comm may hold spaces
+    if (close == std::string::npos) continue;
+    std::istringstream rest(stat.substr(close + 1));
+    std::string state;
+    long ppid = -1;
+    rest >> state >> ppid;
+    if (ppid == parent) pids.push_back(static_cast<pid_t>(std::stol(name)));
+  }
+  return pids;
+}
+
+// Ctrl-C in the terminal that runs `mpirun … rdvo train` with no MCA settings: SIGINT reaches the
+// foreground process group, which holds mpirun only (Open MPI puts each rank in a process group of its
+// own). mpirun then SIGTERMs the ranks and SIGKILLs them 1 s later; a tiny-config step and its stop
+// checkpoint fit in that grace, so the run stops with a checkpoint and resumes exactly. (A real config
+// needs more than 1 s: then the last periodic --ckpt-minutes checkpoint is what survives, README.)
+TEST_F(FaultTest, CtrlCWithDefaultOpenMpiSettings) {
+  const fs::path out = tmp_ / "run";
+  Background job(TrainCmd(out, 500), tmp_ / "job.log");
+  ASSERT_TRUE(WaitFor([&] { return MetricsLines(out) >= 2; }, 90)) << job.Log();
+  const int64_t seen = MetricsLines(out);
+  ASSERT_EQ(kill(-job.pid(), SIGINT), 0);  // the whole foreground process group, as the terminal does
+  ASSERT_NE(job.Wait(60), -1) << job.Log();
+  const fs::path ckpt = train::ResolveCheckpoint(out.string());
+  const int64_t step = StepOf(ckpt);
+  EXPECT_GE(step, seen);
+  EXPECT_LT(step, 500);
+  const nlohmann::json last = testing::LastJsonLine(out / "metrics.jsonl");
+  EXPECT_EQ(last.value("event", ""), "stopped") << last << "\n" << job.Log();
+  EXPECT_EQ(last.value("signal", ""), "SIGTERM") << last;  // what mpirun sends the ranks on SIGINT
+  EXPECT_EQ(last.value("step", -1), step) << last;
+  const auto r = RunCommand(TrainCmd(out, step + 2, "--resume " + Q(out)));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  ExpectSameWeights(train::ResolveCheckpoint(out.string()), Reference(step + 2));
+}
+
+// The guarantee for configs whose stop checkpoint cannot fit Open MPI's 1 s grace: SIGTERM to mpirun
+// with no MCA settings while the stop checkpoint hangs (RDVO_TEST_PAUSE_AT=stop-ckpt on rank 0) gets the
+// ranks SIGKILLed, and the newest periodic --ckpt-minutes checkpoint survives: `latest` names the last
+// one metrics.jsonl recorded, no stop record exists, and resume is exact.
+TEST_F(FaultTest, SigtermToMpirunWithAStopCheckpointTooSlowForTheGrace) {
+  const fs::path out = tmp_ / "run", marker = tmp_ / "marker";
+  Background job(TrainCmd(out, 500, "--ckpt-minutes 0.005",  // every 0.3 s: every few tiny steps
+                          "RDVO_TEST_PAUSE_AT=stop-ckpt RDVO_TEST_HOOK_RANK=0 RDVO_TEST_HOOK_MARKER=" + Q(marker)),
+                 tmp_ / "job.log");
+  ASSERT_TRUE(WaitFor([&] { return ReadText(out / "metrics.jsonl").find("\"ckpt_minutes\"") != std::string::npos; }, 90))
+      << job.Log();
+  ASSERT_EQ(kill(job.pid(), SIGTERM), 0);
+  ASSERT_TRUE(WaitFor([&] { return fs::exists(marker); }, 60)) << job.Log();
+  const int code = job.Wait(60);
+  ASSERT_NE(code, -1) << job.Log();
+  EXPECT_NE(code, 0);  // the ranks were SIGKILLed
+  int64_t last_periodic = -1;
+  std::istringstream lines(ReadText(out / "metrics.jsonl"));
+  for (std::string line; std::getline(lines, line);) {
+    const auto j = nlohmann::json::parse(line);
+    EXPECT_NE(j.value("event", ""), "stopped") << j;
+    if (j.value("event", "") == "checkpoint") last_periodic = j.at("step").get<int64_t>();
+  }
+  ASSERT_GE(last_periodic, 1);
+  const fs::path ckpt = train::ResolveCheckpoint(out.string());
+  EXPECT_EQ(StepOf(ckpt), last_periodic);
+  const auto r = RunCommand(TrainCmd(out, last_periodic + 2, "--resume " + Q(out)));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  ExpectSameWeights(train::ResolveCheckpoint(out.string()), Reference(last_periodic + 2));
+}
+
+// SIGTERM to one rank only (what a job manager that signals the processes does, or a user's kill of
+// one pid): both ranks agree on the stop, checkpoint and exit 0, so mpirun exits 0 too. The start of
+// the run says where checkpoints go and how to stop.
+TEST_F(FaultTest, SigtermToOneRank) {
+  const fs::path out = tmp_ / "run";
+  Background job(TrainCmd(out, 500), tmp_ / "job.log");
+  ASSERT_TRUE(WaitFor([&] { return MetricsLines(out) >= 2; }, 90)) << job.Log();
+  const auto ranks = ChildPids(job.pid());
+  ASSERT_EQ(ranks.size(), 2u) << "mpirun's children: " << ranks.size();
+  ASSERT_EQ(kill(ranks[1], SIGTERM), 0);
+  const int code = job.Wait(60);
+  ASSERT_NE(code, -1) << job.Log();
+  EXPECT_EQ(code, 0) << job.Log();
+  const std::string log = job.Log();
+  EXPECT_NE(log.find("rdvo train: checkpoints go to " + out.string()), std::string::npos) << log;
+  EXPECT_NE(log.find("every 10 min"), std::string::npos) << log;  // the default --ckpt-minutes
+  const fs::path ckpt = train::ResolveCheckpoint(out.string());
+  const nlohmann::json last = testing::LastJsonLine(out / "metrics.jsonl");
+  EXPECT_EQ(last.value("event", ""), "stopped") << last;
+  EXPECT_EQ(last.value("step", -1), StepOf(ckpt)) << last;
+  const auto r = RunCommand(TrainCmd(out, StepOf(ckpt) + 2, "--resume " + Q(out)));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  ExpectSameWeights(train::ResolveCheckpoint(out.string()), Reference(StepOf(ckpt) + 2));
 }
 
 TEST_F(FaultTest, StopCheckpointKilledInFlush) {

@@ -51,6 +51,14 @@ inline std::string RdvoBin() {
 }
 
 // A fresh directory under the system temp dir, removed when the object dies.
+// RDVO_TEST_TIMEOUT_SCALE (default 1): every timeout of a test is multiplied by it (slow machines,
+// sanitizer builds). A timeout only bounds a wait for an event; it never measures speed.
+inline double TimeoutScale() {
+  const char* s = std::getenv("RDVO_TEST_TIMEOUT_SCALE");
+  const double v = s ? std::atof(s) : 1.0;
+  return v > 0 ? v : 1.0;
+}
+
 class TempDir {
  public:
   explicit TempDir(const std::string& tag = "rdvo") {

@@ -47,6 +47,7 @@ endif()
 
 # Single-process tests.
 rdvo_add_test(train_comm_test SOURCES comm_test.cc TORCH LIBS rdvo_train LABELS train TIMEOUT 60)
+rdvo_add_test(train_checkpoint_dir_test SOURCES checkpoint_dir_test.cc LIBS rdvo_train LABELS train TIMEOUT 60)
 
 # MPI tests: main() from mpi_gtest_main.cc (MPI init, results from rank 0, any rank's failure fails),
 # launched with mpirun -np 2.

@@ -2,6 +2,7 @@
 
 #include <glog/logging.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -84,10 +85,47 @@ std::string ResolveCheckpoint(const std::string& path) {
 }
 
 void RemoveStaleCheckpointTemps(const std::string& out_dir) {
-  const std::regex stale(R"(\.ckpt-\d+\.tmp)");
+  const std::regex stale(R"(\.ckpt-\d+\.(tmp|del))");
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(out_dir, ec))
     if (std::regex_match(e.path().filename().string(), stale)) fs::remove_all(e.path(), ec);
+}
+
+std::vector<std::string> PruneCheckpoints(const std::string& out_dir, int keep) {
+  if (keep < 1) throw std::invalid_argument("PruneCheckpoints: keep must be >= 1");
+  const fs::path out(out_dir);
+  std::string named;
+  {
+    std::ifstream in(out / "latest");
+    std::getline(in, named);
+  }
+  const std::regex re(R"(ckpt-(\d+))");
+  std::vector<std::pair<long long, std::string>> complete;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(out, ec)) {
+    std::smatch m;
+    const std::string n = e.path().filename().string();
+    if (!std::regex_match(n, m, re) || !fs::exists(e.path() / "trainer_state.json")) continue;
+    complete.emplace_back(std::stoll(m[1]), n);
+  }
+  std::sort(complete.begin(), complete.end());
+  std::vector<std::string> deleted;
+  size_t remaining = complete.size();
+  for (const auto& [step, name] : complete) {
+    if (remaining <= static_cast<size_t>(keep)) break;
+    if (name == named) continue;  // `latest` names it: never deleted (even when it is not the newest)
+    const fs::path doomed = out / ("." + name + ".del");
+    fs::remove_all(doomed, ec);
+    fs::rename(out / name, doomed, ec);
+    if (ec) {
+      LOG(WARNING) << "cannot remove old checkpoint " << (out / name).string() << ": " << ec.message();
+      continue;
+    }
+    fs::remove_all(doomed, ec);
+    deleted.push_back(name);
+    --remaining;
+  }
+  return deleted;
 }
 
 std::string CommitCheckpoint(const std::string& out_dir, int64_t step, CheckpointOrder order,

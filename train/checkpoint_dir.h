@@ -23,6 +23,7 @@
 #include <cstdint>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include "common/atomic_file.h"
 
@@ -39,6 +40,12 @@ std::string ResolveCheckpoint(const std::string& path);
 
 // Removes the temp dirs of checkpoints a killed run did not finish (one training job per out dir).
 void RemoveStaleCheckpointTemps(const std::string& out_dir);
+
+// Retention: deletes the oldest complete `ckpt-N` dirs of `out_dir` until `keep` (>= 1) remain, never
+// the one `latest` names, a temp dir being written, or anything else. A deleted dir is first renamed
+// to a hidden `.ckpt-N.del` (removed by RemoveStaleCheckpointTemps after a kill), so no half-deleted
+// checkpoint is ever visible under its name. Returns the names deleted, oldest first.
+std::vector<std::string> PruneCheckpoints(const std::string& out_dir, int keep);
 
 // Writes checkpoint `step` into `out_dir` (which must exist): `write(dir, durability)` fills the temp
 // dir, writing each file with the given durability (files::AtomicFile), and must write what marks a

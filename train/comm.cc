@@ -234,7 +234,7 @@ GradientSynchronizer::GradientSynchronizer(std::vector<torch::Tensor> params, st
     TORCH_CHECK(b.is_floating_point(), "GradientSynchronizer: buffers must be floating point");
     buffer_count_ += b.numel();
   }
-  flat_ = torch::zeros({grad_count_ + buffer_count_ + num_scalars_ + 2}, torch::kFloat);
+  flat_ = torch::zeros({grad_count_ + buffer_count_ + num_scalars_ + 3}, torch::kFloat);
   data_ = flat_.data_ptr<float>();
 }
 
@@ -249,7 +249,8 @@ void GradientSynchronizer::SaveBuffers() {
 }
 
 GradientSynchronizer::Result GradientSynchronizer::Synchronize(const std::vector<double>& local_scalars,
-                                                               bool local_non_finite, bool stop_requested) {
+                                                               bool local_non_finite, bool stop_requested,
+                                                               bool checkpoint_requested) {
   TORCH_CHECK(static_cast<int>(local_scalars.size()) == num_scalars_, "GradientSynchronizer: expected ",
               num_scalars_, " scalars, got ", local_scalars.size());
   torch::NoGradGuard no_grad;
@@ -274,6 +275,7 @@ GradientSynchronizer::Result GradientSynchronizer::Synchronize(const std::vector
   off += num_scalars_;
   data_[off] = (local_non_finite || !grads_finite) ? 1.0f : 0.0f;
   data_[off + 1] = stop_requested ? 1.0f : 0.0f;
+  data_[off + 2] = checkpoint_requested ? 1.0f : 0.0f;
 
   const double t1 = Now();
   comm_.AllreduceSum(data_, flat_.numel(), chunk_);
@@ -281,6 +283,7 @@ GradientSynchronizer::Result GradientSynchronizer::Synchronize(const std::vector
 
   r.non_finite_ranks = static_cast<int>(std::lround(data_[off]));
   r.stop = data_[off + 1] > 0.5f;
+  r.checkpoint = data_[off + 2] > 0.5f;
   const float inv = 1.0f / static_cast<float>(comm_.world());
   if (comm_.world() > 1) flat_.narrow(0, 0, off).mul_(inv);
   // Non-finite values propagate through the sum, so every rank reaches the same decision.

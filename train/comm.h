@@ -77,7 +77,7 @@ class Communicator {
 };
 
 // The per-step synchronisation of data-parallel training. One float32 buffer, allocated once:
-//   [ gradients of params | floating buffers | scalars | non-finite flag | stop flag ]
+//   [ gradients of params | floating buffers | scalars | non-finite flag | stop flag | checkpoint flag ]
 // Synchronize() packs, runs ONE in-place allreduce (chunked), divides by the world size and unpacks
 // averaged gradients and buffers. A step is skipped on every rank when any rank flagged a non-finite
 // loss or gradient (the flag is summed; non-finite values also propagate through the sum).
@@ -87,6 +87,7 @@ class GradientSynchronizer {
     bool skip = false;              // some rank had a non-finite loss/gradient: nobody steps
     int non_finite_ranks = 0;       // number of ranks that flagged it
     bool stop = false;              // some rank asked to stop (signal)
+    bool checkpoint = false;        // some rank asked for a checkpoint after this step (rank 0's timer)
     std::vector<double> scalars;    // local scalars averaged over ranks
     double seconds = 0;             // wall time of pack + allreduce + unpack
     double allreduce_seconds = 0;   // wall time of the allreduce calls only
@@ -102,7 +103,8 @@ class GradientSynchronizer {
   // step is then skipped (non-finite somewhere), Synchronize restores these copies on every rank
   // instead of averaging the buffers the bad forward pass updated, so a NaN batch cannot poison them.
   void SaveBuffers();
-  Result Synchronize(const std::vector<double>& local_scalars, bool local_non_finite, bool stop_requested);
+  Result Synchronize(const std::vector<double>& local_scalars, bool local_non_finite, bool stop_requested,
+                     bool checkpoint_requested = false);
   int64_t size() const { return flat_.numel(); }
   const torch::Tensor& flat() const { return flat_; }
   const float* data_ptr_at_construction() const { return data_; }

@@ -62,12 +62,14 @@ TEST(CommMpi, NonFiniteOnOneRankSkipsOnAll) {
   EXPECT_TRUE(res.skip);
   EXPECT_EQ(res.non_finite_ranks, 1);
   EXPECT_TRUE(res.stop);  // requested by rank 0 only, seen by both
+  EXPECT_FALSE(res.checkpoint);
   EXPECT_EQ(a.grad().abs().sum().item<float>(), 0.0f);
   // A non-finite loss flagged without bad gradients also skips.
   a.mutable_grad().fill_(1.0f);
-  res = sync.Synchronize({}, comm.rank() == 0, false);
+  res = sync.Synchronize({}, comm.rank() == 0, false, comm.rank() == 0);
   EXPECT_TRUE(res.skip);
   EXPECT_FALSE(res.stop);
+  EXPECT_TRUE(res.checkpoint);  // rank 0's checkpoint timer, seen by both
   EXPECT_EQ(comm.AnyRank(comm.rank() == 1), true);
   EXPECT_EQ(comm.AnyRank(false), false);
   EXPECT_EQ(comm.MaxOverRanks(comm.rank() * 3.0), 3.0);

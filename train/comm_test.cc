@@ -23,7 +23,7 @@ TEST(CommSingleRank, SynchronizerKeepsGradientsAndFlagsNonFinite) {
   EXPECT_EQ(params.size(), 4u);   // weight, bias of each
   EXPECT_EQ(buffers.size(), 2u);  // running mean/var (num_batches_tracked is an integer)
   GradientSynchronizer sync(params, buffers, 2, comm);
-  EXPECT_EQ(sync.size(), (6 + 2 + 2 + 2) + (2 + 2) + 2 + 2);  // grads | BN buffers | scalars | flags
+  EXPECT_EQ(sync.size(), (6 + 2 + 2 + 2) + (2 + 2) + 2 + 3);  // grads | BN buffers | scalars | flags
   const float* data = sync.data_ptr_at_construction();
 
   auto y = bn(lin(torch::ones({4, 3}))).sum();
@@ -32,6 +32,7 @@ TEST(CommSingleRank, SynchronizerKeepsGradientsAndFlagsNonFinite) {
   auto r = sync.Synchronize({1.5, -2.0}, false, false);
   EXPECT_FALSE(r.skip);
   EXPECT_FALSE(r.stop);
+  EXPECT_FALSE(r.checkpoint);
   EXPECT_DOUBLE_EQ(r.scalars[0], 1.5);
   EXPECT_DOUBLE_EQ(r.scalars[1], -2.0);
   EXPECT_TRUE(torch::equal(lin->weight.grad(), g0));
@@ -42,9 +43,12 @@ TEST(CommSingleRank, SynchronizerKeepsGradientsAndFlagsNonFinite) {
   EXPECT_TRUE(r.skip);
   EXPECT_EQ(r.non_finite_ranks, 1);
   EXPECT_TRUE(r.stop);
+  EXPECT_FALSE(r.checkpoint);
   EXPECT_EQ(lin->weight.grad().abs().sum().item<float>(), 0.0f);  // skipped step: zero gradients
-  r = sync.Synchronize({std::nan(""), 0.0}, true, false);
+  r = sync.Synchronize({std::nan(""), 0.0}, true, false, true);
   EXPECT_TRUE(r.skip);
+  EXPECT_FALSE(r.stop);
+  EXPECT_TRUE(r.checkpoint);
   EXPECT_EQ(sync.flat().data_ptr<float>(), data);
 }
 

@@ -102,6 +102,8 @@ void TrainOptions::Check() const {
   if (!(lr_min_factor >= 0 && lr_min_factor <= 1)) fail("lr_min_factor must be in [0, 1]");
   if (max_steps < 0 || ckpt_every < 0 || log_every < 0 || val_every < 0)
     fail("max_steps, ckpt_every, log_every and val_every must be >= 0");
+  if (!(ckpt_minutes >= 0) || !std::isfinite(ckpt_minutes)) fail("ckpt_minutes must be >= 0 (0 = off)");
+  if (keep_checkpoints < 0) fail("keep_checkpoints must be >= 0 (0 = keep all)");
 }
 
 json TrainOptions::ToJson() const {
@@ -111,7 +113,8 @@ json TrainOptions::ToJson() const {
           {"warmup_steps", warmup_steps}, {"lr_min_factor", lr_min_factor},
           {"batch", batch},         {"epochs", epochs},
           {"consecutive_epochs", consecutive_epochs},             {"max_steps", max_steps},
-          {"ckpt_every", ckpt_every}, {"log_every", log_every},   {"val_every", val_every},
+          {"ckpt_every", ckpt_every}, {"ckpt_minutes", ckpt_minutes},
+          {"keep_checkpoints", keep_checkpoints}, {"log_every", log_every},   {"val_every", val_every},
           {"seed", seed},           {"shuffle", shuffle}};
 }
 
@@ -133,6 +136,9 @@ TrainOptions TrainOptions::FromJson(const json& j) {
   o.consecutive_epochs = j.at("consecutive_epochs").get<int>();
   o.max_steps = j.at("max_steps").get<int64_t>();
   o.ckpt_every = j.at("ckpt_every").get<int64_t>();
+  // Keys added with issue 19; older checkpoints had step-based checkpoints only and kept all.
+  o.ckpt_minutes = j.value("ckpt_minutes", 0.0);
+  o.keep_checkpoints = j.value("keep_checkpoints", 0);
   o.log_every = j.at("log_every").get<int64_t>();
   o.val_every = j.at("val_every").get<int64_t>();
   o.seed = j.at("seed").get<uint64_t>();
@@ -196,6 +202,10 @@ TrainOptions TrainOptions::Preset(const std::string& name) {
     o.loss.smoothness_normalize = true;
     o.loss.depth_scale_normalize = true;
     w.smoothness = 0.01;
+    // Forward-backward flow consistency 10x the paper's 0.05: the term that ties the depth of
+    // neighbouring views together in unsupervised training (BENCHMARKS.md, lab notebook 7: AbsRel 0.26 ->
+    // 0.16 on tiny). Inert in supervised mode (supervised_photometric = false zeroes it).
+    w.fb_consistency = 0.5;
     o.lr = 1e-3;
     o.lr_schedule = LrSchedule::kCosine;
     o.warmup_steps = 50;

@@ -43,6 +43,13 @@ struct TrainOptions {
   int consecutive_epochs = 20;    // curriculum: consecutive-view reprojection for these, then multi-view
   int64_t max_steps = 0;          // > 0: stop after this many global steps (even mid-epoch)
   int64_t ckpt_every = 0;         // > 0: checkpoint every N steps (plus at the end / on a signal)
+  // > 0: also checkpoint when this many minutes of wall time passed since the last one (rank 0's
+  // clock, agreed by all ranks through the step's allreduce). On by default: a stop that leaves no
+  // time for a checkpoint (SIGKILL, Open MPI's 1 s grace period, a node failure) loses at most this.
+  double ckpt_minutes = 10;
+  // > 0: keep only the newest N complete checkpoints of the out dir (never the one `latest` names or
+  // one being written); 0 keeps all.
+  int keep_checkpoints = 3;
   int64_t log_every = 1;          // progress line every N steps (rank 0)
   int64_t val_every = 0;          // > 0 and a validation source: depth metrics every N steps
   uint64_t seed = 1;

@@ -45,6 +45,7 @@ TEST(TrainOptionsTest, RdvoPresetAndTheLearningRateSchedule) {
   EXPECT_EQ(r.lr_schedule, LrSchedule::kCosine);
   EXPECT_DOUBLE_EQ(r.loss.weights.pose_distill, 1.0);
   EXPECT_TRUE(r.loss.smoothness_normalize);
+  EXPECT_DOUBLE_EQ(r.loss.weights.fb_consistency, 0.5);  // 10x the paper's (lab notebook 7)
   EXPECT_EQ(TrainOptions::FromJson(r.ToJson()).ToJson(), r.ToJson());
   // JSON of a checkpoint written before these keys existed reads as the paper's behaviour.
   auto old = TrainOptions::Preset("paper").ToJson();

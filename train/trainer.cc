@@ -39,7 +39,14 @@ using json = nlohmann::json;
 namespace {
 
 volatile std::sig_atomic_t g_stop_signal = 0;
-extern "C" void OnStopSignal(int sig) { g_stop_signal = sig; }
+extern "C" void OnStopSignal(int sig) {
+  if (sig == SIGINT && g_stop_signal != 0) {  // Ctrl-C twice: the default action, now
+    std::signal(SIGINT, SIG_DFL);
+    std::raise(SIGINT);
+    return;
+  }
+  g_stop_signal = sig;
+}
 
 double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -229,6 +236,7 @@ std::map<std::string, double> Evaluate(model::DepthNet& depth, model::PoseNet& p
 void InstallStopSignalHandlers() {
   std::signal(SIGTERM, OnStopSignal);
   std::signal(SIGUSR1, OnStopSignal);
+  std::signal(SIGINT, OnStopSignal);
 }
 bool StopRequested() { return g_stop_signal != 0; }
 void ClearStopRequest() { g_stop_signal = 0; }
@@ -407,7 +415,9 @@ Trainer::StepLog Trainer::Step() {
     const auto it = terms.terms.find(name);
     scalars.push_back(it == terms.terms.end() ? 0.0 : it->second.item<double>());
   }
-  const auto r = sync_->Synchronize(scalars, local_bad, StopRequested());
+  const bool ckpt_due = comm_.is_root() && options_.ckpt_minutes > 0 &&
+                        Now() - last_ckpt_time_ >= 60.0 * options_.ckpt_minutes;
+  const auto r = sync_->Synchronize(scalars, local_bad, StopRequested(), ckpt_due);
   fault::SignalPoint("after-sync:" + std::to_string(global_step_ + 1), comm_.rank());
   if (!r.skip) {
     current_lr_ = ScheduledLr(options_.lr, options_.lr_schedule, options_.warmup_steps, options_.lr_min_factor,
@@ -439,6 +449,7 @@ Trainer::StepLog Trainer::Step() {
   // flag, or the rank that saw it would enter the checkpoint's collectives while the others enter
   // the next step's allreduce (a deadlock, seen as a lost checkpoint under SIGTERM to mpirun).
   stop_agreed_ = r.stop;
+  ckpt_agreed_ = r.checkpoint;  // rank 0's clock decides, every rank acts on the same step
   return log;
 }
 
@@ -519,8 +530,10 @@ std::string Trainer::SaveCheckpoint(CheckpointOrder order) {
       // Written last: what marks a complete checkpoint (ResolveCheckpoint).
       model::WriteJsonAtomic((tmp / "trainer_state.json").string(), state, d);
     });
+    if (options_.keep_checkpoints > 0) PruneCheckpoints(out_dir_, options_.keep_checkpoints);
   }
   comm_.Barrier();
+  last_ckpt_time_ = Now();
   return final_dir;
 }
 
@@ -533,6 +546,19 @@ Trainer::Summary Trainer::Run() {
   Summary summary;
   const int64_t total_steps = TotalSteps();
   run_start_ = Now();
+  last_ckpt_time_ = run_start_;
+  if (comm_.is_root() && !options_.quiet) {
+    std::ostringstream s;
+    s << "rdvo train: checkpoints go to " << out_dir_ << "/ckpt-<step> (`latest` names the newest";
+    if (options_.keep_checkpoints > 0) s << "; the newest " << options_.keep_checkpoints << " are kept";
+    s << "), written";
+    if (options_.ckpt_minutes > 0) s << " every " << options_.ckpt_minutes << " min,";
+    if (options_.ckpt_every > 0) s << " every " << options_.ckpt_every << (options_.ckpt_every == 1 ? " step," : " steps,");
+    s << " at the end and when stopped. Stop cleanly with Ctrl-C or kill -TERM (mpirun or the ranks): "
+         "the ranks finish the step and checkpoint; continue with --resume "
+      << out_dir_;
+    console::PrintProgressLine(s.str());
+  }
   run_start_step_ = global_step_;
   const int64_t frames_per_step =
       static_cast<int64_t>(comm_.world()) * options_.batch * window_frames_;
@@ -559,6 +585,7 @@ Trainer::Summary Trainer::Run() {
       // The grace period before SIGKILL may be short (see checkpoint_dir.h): complete and named by
       // `latest` first, flushed to disk after.
       summary.stopped_by_signal = true;
+      fault::PausePoint("stop-ckpt", comm_.rank());  // test hook: a stop checkpoint that never ends
       const double t0 = Now();
       summary.last_checkpoint = SaveCheckpoint(CheckpointOrder::kVisibleFirst);
       saved_now = true;
@@ -570,6 +597,7 @@ Trainer::Summary Trainer::Run() {
         const std::string name = sig == 0        ? "another rank's"
                                  : sig == SIGTERM ? "SIGTERM"
                                  : sig == SIGUSR1 ? "SIGUSR1"
+                                 : sig == SIGINT  ? "SIGINT"
                                                   : "signal " + std::to_string(sig);
         LogEvent({{"event", "stopped"},
                   {"signal", name},
@@ -581,14 +609,31 @@ Trainer::Summary Trainer::Run() {
       }
       break;
     }
-    if (options_.ckpt_every > 0 && global_step_ % options_.ckpt_every == 0) {
+    const bool by_steps = options_.ckpt_every > 0 && global_step_ % options_.ckpt_every == 0;
+    if (ckpt_agreed_ || by_steps) {
+      const double t0 = Now();
       summary.last_checkpoint = SaveCheckpoint();
       saved_now = true;
+      // The cost of periodic checkpoints, for choosing --ckpt-minutes (BENCHMARKS.md).
+      if (comm_.is_root())
+        LogEvent({{"event", "checkpoint"},
+                  {"reason", by_steps ? "ckpt_every" : "ckpt_minutes"},
+                  {"step", global_step_},
+                  {"checkpoint", summary.last_checkpoint},
+                  {"checkpoint_seconds", Now() - t0}});
     }
   }
-  if (!saved_now) summary.last_checkpoint = SaveCheckpoint();
+  double final_seconds = 0;  // 0: the last periodic checkpoint was at the last step
+  if (!saved_now) {
+    const double t0 = Now();
+    summary.last_checkpoint = SaveCheckpoint();
+    final_seconds = Now() - t0;
+  }
   if (comm_.is_root() && !summary.stopped_by_signal)
-    LogEvent({{"event", "finished"}, {"step", global_step_}, {"checkpoint", summary.last_checkpoint}});
+    LogEvent({{"event", "finished"},
+              {"step", global_step_},
+              {"checkpoint", summary.last_checkpoint},
+              {"checkpoint_seconds", final_seconds}});
   summary.steps = global_step_;
   summary.skipped_steps = skipped_steps_;
   return summary;

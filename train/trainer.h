@@ -79,8 +79,9 @@ std::map<std::string, double> Evaluate(model::DepthNet& depth, model::PoseNet& p
                                        const LossOptions& options, geometry::RotationParam rotation,
                                        int64_t max_windows = 0);
 
-// SIGTERM / SIGUSR1 set a flag that the trainer exchanges in its next allreduce; every rank stops
-// after the step whose allreduce carried it (never on its local flag alone).
+// SIGTERM / SIGUSR1 / SIGINT set a flag that the trainer exchanges in its next allreduce; every rank
+// stops after the step whose allreduce carried it (never on its local flag alone), with a checkpoint.
+// A second SIGINT (Ctrl-C twice) ends the process at once.
 void InstallStopSignalHandlers();
 bool StopRequested();
 void ClearStopRequest();
@@ -129,8 +130,9 @@ class Trainer {
   void LoadCheckpoint(const std::string& dir);
   TrainBatch NextBatch();
   void Log(const StepLog& log, double frames_per_s);
-  // Appends a line {"event": ...} to metrics.jsonl (rank 0): "stopped" (signal, step, checkpoint,
-  // checkpoint_seconds) or "finished" (step, checkpoint). Readers of step lines skip it (no step_time).
+  // Appends a line {"event": ...} to metrics.jsonl (rank 0): "checkpoint" (a periodic one: reason,
+  // step, checkpoint, checkpoint_seconds), "stopped" (signal, step, checkpoint, checkpoint_seconds) or
+  // "finished" (step, checkpoint, checkpoint_seconds). Readers of step lines skip it (no step_time).
   void LogEvent(const nlohmann::json& event) const;
   bool MultiViewNow() const { return epoch_ >= options_.consecutive_epochs; }
 
@@ -149,6 +151,8 @@ class Trainer {
   int64_t global_step_ = 0;
   int64_t skipped_steps_ = 0;
   bool stop_agreed_ = false;  // the last step's allreduce: some rank had a stop signal
+  bool ckpt_agreed_ = false;  // the last step's allreduce: rank 0's --ckpt-minutes timer expired
+  double last_ckpt_time_ = 0;  // when the last checkpoint was written (or the run started)
   int64_t steps_per_epoch_ = 0;
   int64_t window_frames_ = 0;  // frames per training window (for frames/s)
   std::unique_ptr<pipeline::DistributedSampler> sampler_;

@@ -5,10 +5,12 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <memory>
 #include <torch/torch.h>
 
 #include "model/config.h"
 #include "tests/test_util.h"
+#include "train/checkpoint_dir.h"
 #include "train/comm.h"
 #include "train/test_scene.h"
 #include "train/trainer.h"
@@ -110,8 +112,7 @@ TEST(TrainerMpi, ParametersAndBuffersBitIdenticalAfterSteps) {
 TEST(TrainerMpi, StopSignalOnOneRankAfterTheAllreduceStopsEveryRankTogether) {
   Communicator comm;
   ASSERT_EQ(comm.world(), 2);
-  const char* scale = std::getenv("RDVO_TEST_TIMEOUT_SCALE");
-  SetCollectiveTimeout(60.0 * (scale ? std::atof(scale) : 1.0));
+  SetCollectiveTimeout(60.0 * rdvo::testing::TimeoutScale());
   auto data = std::make_shared<VectorWindowSource>(Windows(4, 41));
   std::string out = comm.is_root() ? std::string(rdvo::testing::TempDir("rdvo-mpi-stop").path()) : std::string();
   comm.BroadcastString(out);
@@ -142,6 +143,37 @@ TEST(TrainerMpi, StopSignalOnOneRankAfterTheAllreduceStopsEveryRankTogether) {
   }
   comm.Barrier();
   if (comm.is_root()) std::filesystem::remove_all(out);
+}
+
+// --ckpt-minutes: rank 0's clock decides and the step's allreduce carries the decision, so every
+// rank checkpoints after the same steps even when the ranks' own clocks (here: their options) disagree.
+// Acting on a local timer would send one rank into the checkpoint's collectives alone (a deadlock).
+TEST(TrainerMpi, TimedCheckpointsAreAgreedByEveryRank) {
+  Communicator comm;
+  ASSERT_EQ(comm.world(), 2);
+  SetCollectiveTimeout(60.0 * rdvo::testing::TimeoutScale());
+  auto data = std::make_shared<VectorWindowSource>(Windows(4, 43));
+  std::string out;
+  std::unique_ptr<rdvo::testing::TempDir> dir;
+  if (comm.is_root()) {
+    dir = std::make_unique<rdvo::testing::TempDir>("rdvo-mpi-timed");
+    out = dir->path().string();
+  }
+  comm.BroadcastString(out);
+  TrainOptions o = TrainOptions::Preset("paper");
+  o.max_steps = 3;
+  o.quiet = true;
+  o.keep_checkpoints = 0;
+  o.ckpt_minutes = comm.is_root() ? 1e-9 : 1e9;  // due after every step on rank 0, never on rank 1
+  Trainer t(o, Tiny(), data, nullptr, comm, out);
+  const auto s = t.Run();
+  SetCollectiveTimeout(0);
+  EXPECT_EQ(s.steps, 3) << "rank " << comm.rank();
+  if (comm.is_root())
+    for (int step = 1; step <= 3; ++step)
+      EXPECT_TRUE(std::filesystem::exists(std::filesystem::path(out) / CheckpointName(step) / "trainer_state.json"))
+          << step;
+  comm.Barrier();
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 #include <csignal>
 #include <filesystem>
@@ -15,6 +16,7 @@
 
 #include "model/checkpoint.h"
 #include "tests/test_util.h"
+#include "train/checkpoint_dir.h"
 #include "train/test_scene.h"
 
 namespace rdvo::train {
@@ -198,18 +200,84 @@ TEST_F(TrainerTest, ValidationMetricsEveryKSteps) {
   EXPECT_NEAR(state["last_metrics"]["val"]["depth_l1"].get<double>(), on_val.at("depth_l1"), 1e-9);
 }
 
+// SIGUSR1 (Slurm via train.sbatch) and SIGINT (Ctrl-C) are stop signals like SIGTERM: checkpoint after
+// the step, then exit; metrics.jsonl names the signal.
 TEST_F(TrainerTest, StopSignalCheckpointsAndExits) {
   const auto data = Data(2);
-  rdvo::testing::TempDir dir("rdvo-train-sig");
+  for (const auto& [sig, name] : std::vector<std::pair<int, std::string>>{{SIGUSR1, "SIGUSR1"}, {SIGINT, "SIGINT"}}) {
+    SCOPED_TRACE(name);
+    rdvo::testing::TempDir dir("rdvo-train-sig");
+    Communicator comm;
+    InstallStopSignalHandlers();
+    Trainer t(Options(50), Tiny(), data, nullptr, comm, dir.path().string());
+    std::raise(sig);
+    const auto s = t.Run();
+    ClearStopRequest();
+    EXPECT_TRUE(s.stopped_by_signal);
+    EXPECT_EQ(s.steps, 1);
+    EXPECT_EQ(ResolveCheckpoint(dir.path().string()), (dir.path() / "ckpt-00000001").string());
+    EXPECT_EQ(rdvo::testing::LastJsonLine(dir.path() / "metrics.jsonl").value("signal", ""), name);
+  }
+}
+
+// Pressing Ctrl-C again while the checkpoint is written: the default action, at once.
+TEST_F(TrainerTest, ASecondSigintEndsTheProcess) {
+  EXPECT_EXIT(
+      {
+        InstallStopSignalHandlers();
+        std::raise(SIGINT);
+        std::raise(SIGINT);
+        std::exit(0);
+      },
+      ::testing::KilledBySignal(SIGINT), "");
+}
+
+// --ckpt-minutes (here: due after every step) and --keep-checkpoints 2: a checkpoint after each step,
+// only the newest two remain, `latest` names the last; with both off, only the final one is written.
+TEST_F(TrainerTest, TimedCheckpointsAndRetention) {
+  const auto data = Data(4);
+  rdvo::testing::TempDir dir("rdvo-train-timed");
   Communicator comm;
-  InstallStopSignalHandlers();
-  Trainer t(Options(50), Tiny(), data, nullptr, comm, dir.path().string());
-  std::raise(SIGUSR1);
+  TrainOptions o = Options(4);
+  o.ckpt_minutes = 1e-9;
+  o.keep_checkpoints = 2;
+  Trainer t(o, Tiny(), data, nullptr, comm, (dir.path() / "a").string());
   const auto s = t.Run();
-  ClearStopRequest();
-  EXPECT_TRUE(s.stopped_by_signal);
-  EXPECT_EQ(s.steps, 1);
-  EXPECT_TRUE(fs::exists(dir.path() / "ckpt-00000001" / "trainer_state.json"));
+  EXPECT_EQ(s.steps, 4);
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir.path() / "a"))
+    if (e.path().filename().string().rfind("ckpt-", 0) == 0) names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  EXPECT_EQ(names, (std::vector<std::string>{"ckpt-00000003", "ckpt-00000004"}));
+  EXPECT_EQ(ResolveCheckpoint((dir.path() / "a").string()), (dir.path() / "a" / "ckpt-00000004").string());
+  // The options are part of the checkpoint and read back.
+  const auto state = nlohmann::json::parse(std::ifstream(dir.path() / "a" / "ckpt-00000004" / "trainer_state.json"));
+  EXPECT_EQ(state["config"]["train"]["keep_checkpoints"].get<int>(), 2);
+  // metrics.jsonl records each periodic checkpoint and its cost; the final one after step 4 is the
+  // periodic one (not written twice).
+  int events = 0;
+  std::ifstream metrics(dir.path() / "a" / "metrics.jsonl");
+  for (std::string line; std::getline(metrics, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (j.value("event", "") != "checkpoint") continue;
+    ++events;
+    EXPECT_EQ(j.value("reason", ""), "ckpt_minutes") << j;
+    EXPECT_EQ(j.value("step", -1), events) << j;
+    EXPECT_GE(j.value("checkpoint_seconds", -1.0), 0.0) << j;
+  }
+  EXPECT_EQ(events, 4);
+  const auto last = rdvo::testing::LastJsonLine(dir.path() / "a" / "metrics.jsonl");
+  EXPECT_EQ(last.value("event", ""), "finished") << last;
+  EXPECT_EQ(last.value("checkpoint_seconds", -1.0), 0.0) << last;
+
+  o.ckpt_minutes = 0;
+  o.keep_checkpoints = 0;
+  Trainer u(o, Tiny(), data, nullptr, comm, (dir.path() / "b").string());
+  u.Run();
+  names.clear();
+  for (const auto& e : fs::directory_iterator(dir.path() / "b"))
+    if (e.path().filename().string().rfind("ckpt-", 0) == 0) names.push_back(e.path().filename().string());
+  EXPECT_EQ(names, (std::vector<std::string>{"ckpt-00000004"}));
 }
 
 TEST_F(TrainerTest, NonFiniteLossSkipsTheStep) {
