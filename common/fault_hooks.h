@@ -24,7 +24,14 @@
 //                                    signal that reaches one rank at an exact point. Points:
 //                                      after-sync:<k>  trainer, global step k, just after the
 //                                                      allreduce that agrees on stopping
-//   RDVO_TEST_HOOK_RANK=<r>          Only the MPI rank r takes the hooks (default: every rank).
+//   RDVO_TEST_MARK_AT=<point>        On arrival at <point>, write "<pid> <point>\n" to
+//                                    $RDVO_TEST_MARK_FILE and go on: an event a test can wait for
+//                                    instead of sleeping. Only rank $RDVO_TEST_MARK_RANK (default 0).
+//                                    Points:
+//                                      pre-sync:<k>    trainer, global step k, just before the
+//                                                      gradient allreduce
+//   RDVO_TEST_HOOK_RANK=<r>          Only the MPI rank r takes the pause, signal and NaN hooks (default:
+//                                    every rank).
 //   RDVO_TEST_NAN_AT_STEP=<k>        Trainer: the loss of global step k becomes NaN on the hooked rank
 //                                    (RDVO_TEST_NAN_WHERE=input poisons the input images instead, so
 //                                    the forward pass and batch-norm statistics see the NaN too).
@@ -57,6 +64,16 @@ inline bool HookedRank(int rank = -1) {
   return std::atoi(r) == (rank < 0 ? EnvRank() : rank);
 }
 
+// Writes "<pid> <point>\n" to `path` via a temp file + rename (a reader never sees half a line).
+inline void WriteMarker(const char* path, const std::string& point) {
+  const std::string tmp = std::string(path) + ".tmp";
+  if (FILE* f = std::fopen(tmp.c_str(), "w")) {
+    std::fprintf(f, "%d %s\n", static_cast<int>(getpid()), point.c_str());
+    std::fclose(f);
+    std::rename(tmp.c_str(), path);
+  }
+}
+
 // See the file comment. Cheap when RDVO_TEST_PAUSE_AT is unset (one getenv).
 inline void PausePoint(const std::string& point, int rank = -1) {
   const char* spec = std::getenv("RDVO_TEST_PAUSE_AT");
@@ -75,19 +92,21 @@ inline void PausePoint(const std::string& point, int rank = -1) {
     arrivals = 0;
   }
   if (++arrivals != nth) return;
-  if (const char* marker = std::getenv("RDVO_TEST_HOOK_MARKER")) {
-    const std::string tmp = std::string(marker) + ".tmp";
-    if (FILE* f = std::fopen(tmp.c_str(), "w")) {
-      std::fprintf(f, "%d %s\n", static_cast<int>(getpid()), point.c_str());
-      std::fclose(f);
-      std::rename(tmp.c_str(), marker);
-    }
-  }
+  if (const char* marker = std::getenv("RDVO_TEST_HOOK_MARKER")) WriteMarker(marker, point);
   std::fprintf(stderr, "rdvo test hook: pid %d paused at %s (RDVO_TEST_PAUSE_AT)\n", static_cast<int>(getpid()),
                point.c_str());
   std::fflush(stderr);
   for (int i = 0; i < 3000; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
   _exit(86);
+}
+
+// See the file comment (RDVO_TEST_MARK_AT). Cheap when unset.
+inline void MarkPoint(const std::string& point, int rank) {
+  const char* spec = std::getenv("RDVO_TEST_MARK_AT");
+  if (!spec || point != spec) return;
+  const char* r = std::getenv("RDVO_TEST_MARK_RANK");
+  if (rank != ((r && *r) ? std::atoi(r) : 0)) return;
+  if (const char* path = std::getenv("RDVO_TEST_MARK_FILE")) WriteMarker(path, point);
 }
 
 // See the file comment (RDVO_TEST_SIGNAL_AT). Cheap when unset.

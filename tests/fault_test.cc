@@ -153,6 +153,7 @@ class FaultTest : public ::testing::Test {
                        const std::string& env = "") const {
     return std::string(kMpiEnv) + env + " mpirun -np 2 --oversubscribe --bind-to none -x OMP_NUM_THREADS " +
            "-x RDVO_TEST_PAUSE_AT -x RDVO_TEST_HOOK_RANK -x RDVO_TEST_HOOK_MARKER -x RDVO_TEST_NAN_AT_STEP " +
+           "-x RDVO_TEST_MARK_AT -x RDVO_TEST_MARK_RANK -x RDVO_TEST_MARK_FILE " +
            RdvoBin() + " train --data " + Q(data()) + " --out " + Q(out) +
            " --config tiny --threads 1 --epochs 100 --seed 5 --lr 1e-3 --max_steps " + std::to_string(max_steps) +
            " " + extra;
@@ -215,14 +216,15 @@ std::string Join(const std::vector<std::string>& v) {
 }
 
 TEST_F(FaultTest, KillOneRank) {
-  const fs::path out = tmp_ / "run", marker = tmp_ / "marker";
-  // Rank 1 stops after the backward of step 5, before the allreduce; rank 0 blocks in that allreduce.
-  // The watchdog is off (--collective-timeout 0): ending the job is mpirun's own doing.
+  const fs::path out = tmp_ / "run", marker = tmp_ / "marker", entered = tmp_ / "rank0-pre-sync";
+  // Rank 1 stops after the backward of step 5, before the allreduce; rank 0 blocks in that allreduce
+  // (it marks the moment it enters it: RDVO_TEST_MARK_AT). The watchdog is off
+  // (--collective-timeout 0): ending the job is mpirun's own doing.
   Background job(TrainCmd(out, 6, "--ckpt_every 2 --collective_timeout 0",
-                          "RDVO_TEST_PAUSE_AT=train-step:5 RDVO_TEST_HOOK_RANK=1 RDVO_TEST_HOOK_MARKER=" + Q(marker)),
+                          "RDVO_TEST_PAUSE_AT=train-step:5 RDVO_TEST_HOOK_RANK=1 RDVO_TEST_HOOK_MARKER=" + Q(marker) +
+                              " RDVO_TEST_MARK_AT=pre-sync:5 RDVO_TEST_MARK_RANK=0 RDVO_TEST_MARK_FILE=" + Q(entered)),
                  tmp_ / "job.log");
-  ASSERT_TRUE(WaitFor([&] { return fs::exists(marker); }, 90)) << job.Log();
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // rank 0 is now inside MPI_Allreduce
+  ASSERT_TRUE(WaitFor([&] { return fs::exists(marker) && fs::exists(entered); }, 90)) << job.Log();
   const auto t0 = Clock::now();
   ASSERT_EQ(kill(MarkerPid(marker), SIGKILL), 0);
   const int code = job.Wait(30);

@@ -417,6 +417,7 @@ Trainer::StepLog Trainer::Step() {
   }
   const bool ckpt_due = comm_.is_root() && options_.ckpt_minutes > 0 &&
                         Now() - last_ckpt_time_ >= 60.0 * options_.ckpt_minutes;
+  fault::MarkPoint("pre-sync:" + std::to_string(global_step_ + 1), comm_.rank());
   const auto r = sync_->Synchronize(scalars, local_bad, StopRequested(), ckpt_due);
   fault::SignalPoint("after-sync:" + std::to_string(global_step_ + 1), comm_.rank());
   if (!r.skip) {
