@@ -359,9 +359,7 @@ TEST_F(FaultTest, SigtermToMpirunWithAStopCheckpointTooSlowForTheGrace) {
   ASSERT_NE(code, -1) << job.Log();
   EXPECT_NE(code, 0);  // the ranks were SIGKILLed
   int64_t last_periodic = -1;
-  std::istringstream lines(ReadText(out / "metrics.jsonl"));
-  for (std::string line; std::getline(lines, line);) {
-    const auto j = nlohmann::json::parse(line);
+  for (const auto& j : testing::JsonLines(out / "metrics.jsonl")) {
     EXPECT_NE(j.value("event", ""), "stopped") << j;
     if (j.value("event", "") == "checkpoint") last_periodic = j.at("step").get<int64_t>();
   }

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <vector>
 
 namespace rdvo::testing {
 
@@ -113,12 +114,18 @@ inline nlohmann::json RunJsonCommand(const std::string& cmd, const std::filesyst
   return j;
 }
 
-// The last line of a JSON-lines file (a run's metrics.jsonl), parsed; null when the file is empty.
-inline nlohmann::json LastJsonLine(const std::filesystem::path& path) {
-  nlohmann::json last;
+// Every line of a JSON-lines file (a run's metrics.jsonl), parsed.
+inline std::vector<nlohmann::json> JsonLines(const std::filesystem::path& path) {
+  std::vector<nlohmann::json> lines;
   std::ifstream in(path);
-  for (std::string line; std::getline(in, line);) last = nlohmann::json::parse(line);
-  return last;
+  for (std::string line; std::getline(in, line);) lines.push_back(nlohmann::json::parse(line));
+  return lines;
+}
+
+// The last line of a JSON-lines file, parsed; null when the file is empty.
+inline nlohmann::json LastJsonLine(const std::filesystem::path& path) {
+  const auto lines = JsonLines(path);
+  return lines.empty() ? nlohmann::json() : lines.back();
 }
 
 // Expects f() to throw a std::exception whose message contains `needle`.

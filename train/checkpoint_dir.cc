@@ -17,28 +17,44 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// The newest complete checkpoint (a `ckpt-N` dir, or a `.ckpt-N.old` left by a kill while a checkpoint
-// of the same step was being replaced, with trainer_state.json) in `out`, or "" when there is none.
-std::string NewestCompleteCheckpoint(const fs::path& out) {
+// A complete checkpoint in an out dir: a `ckpt-N` dir with trainer_state.json, or a `.ckpt-N.old` one
+// left by a kill while a checkpoint of the same step was being replaced.
+struct CompleteCheckpoint {
+  long long step = 0;
+  bool is_old = false;
+  fs::path path;
+};
+
+std::vector<CompleteCheckpoint> CompleteCheckpoints(const fs::path& out) {
   const std::regex re(R"((\.)?ckpt-(\d+)(\.old)?)");
-  std::string best;
-  long long best_step = -1;
-  bool best_old = true;
+  std::vector<CompleteCheckpoint> found;
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(out, ec)) {
     std::smatch m;
     const std::string n = e.path().filename().string();
     if (!std::regex_match(n, m, re) || m[1].matched != m[3].matched) continue;
     if (!fs::exists(e.path() / "trainer_state.json")) continue;
-    const long long step = std::stoll(m[2]);
-    const bool is_old = m[3].matched;
-    if (step > best_step || (step == best_step && best_old && !is_old)) {
-      best = e.path().string();
-      best_step = step;
-      best_old = is_old;
-    }
+    found.push_back({std::stoll(m[2]), m[3].matched, e.path()});
   }
-  return best;
+  return found;
+}
+
+// The newest complete checkpoint in `out` (a `ckpt-N` before a `.ckpt-N.old` of the same step), or ""
+// when there is none.
+std::string NewestCompleteCheckpoint(const fs::path& out) {
+  const CompleteCheckpoint* best = nullptr;
+  const auto found = CompleteCheckpoints(out);
+  for (const auto& c : found)
+    if (!best || c.step > best->step || (c.step == best->step && best->is_old && !c.is_old)) best = &c;
+  return best ? best->path.string() : std::string();
+}
+
+// The first line of `out`/latest ("" when there is no such file).
+std::string LatestName(const fs::path& out) {
+  std::ifstream in(out / "latest");
+  std::string name;
+  std::getline(in, name);
+  return name;
 }
 
 // fsync of every regular file directly inside `dir`, then of `dir` (checkpoint dirs are flat).
@@ -62,9 +78,7 @@ std::string ResolveCheckpoint(const std::string& path) {
   const fs::path p(path);
   if (fs::exists(p / "trainer_state.json")) return p.string();
   if (fs::exists(p / "latest")) {
-    std::ifstream in(p / "latest");
-    std::string name;
-    std::getline(in, name);
+    const std::string name = LatestName(p);
     if (name.empty()) throw std::runtime_error((p / "latest").string() + ": empty");
     const fs::path dir = p / name;
     if (fs::exists(dir / "trainer_state.json")) return dir.string();
@@ -94,22 +108,13 @@ void RemoveStaleCheckpointTemps(const std::string& out_dir) {
 std::vector<std::string> PruneCheckpoints(const std::string& out_dir, int keep) {
   if (keep < 1) throw std::invalid_argument("PruneCheckpoints: keep must be >= 1");
   const fs::path out(out_dir);
-  std::string named;
-  {
-    std::ifstream in(out / "latest");
-    std::getline(in, named);
-  }
-  const std::regex re(R"(ckpt-(\d+))");
+  const std::string named = LatestName(out);
   std::vector<std::pair<long long, std::string>> complete;
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(out, ec)) {
-    std::smatch m;
-    const std::string n = e.path().filename().string();
-    if (!std::regex_match(n, m, re) || !fs::exists(e.path() / "trainer_state.json")) continue;
-    complete.emplace_back(std::stoll(m[1]), n);
-  }
+  for (const auto& c : CompleteCheckpoints(out))
+    if (!c.is_old) complete.emplace_back(c.step, c.path.filename().string());
   std::sort(complete.begin(), complete.end());
   std::vector<std::string> deleted;
+  std::error_code ec;
   size_t remaining = complete.size();
   for (const auto& [step, name] : complete) {
     if (remaining <= static_cast<size_t>(keep)) break;

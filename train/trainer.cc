@@ -490,6 +490,7 @@ void Trainer::LogEvent(const json& event) const {
 }
 
 std::string Trainer::SaveCheckpoint(CheckpointOrder order) {
+  const double t0 = Now();
   comm_.AverageBuffers(*depth_);  // identical already (synchronised every step); makes it explicit
   comm_.AverageBuffers(*pose_);
   std::string final_dir = (fs::path(out_dir_) / CheckpointName(global_step_)).string();
@@ -535,6 +536,7 @@ std::string Trainer::SaveCheckpoint(CheckpointOrder order) {
   }
   comm_.Barrier();
   last_ckpt_time_ = Now();
+  last_ckpt_seconds_ = last_ckpt_time_ - t0;
   return final_dir;
 }
 
@@ -587,11 +589,10 @@ Trainer::Summary Trainer::Run() {
       // `latest` first, flushed to disk after.
       summary.stopped_by_signal = true;
       fault::PausePoint("stop-ckpt", comm_.rank());  // test hook: a stop checkpoint that never ends
-      const double t0 = Now();
       summary.last_checkpoint = SaveCheckpoint(CheckpointOrder::kVisibleFirst);
       saved_now = true;
       if (comm_.is_root()) {
-        const double seconds = Now() - t0;
+        const double seconds = last_ckpt_seconds_;
         // The record of where and why the run stopped. Not only stdout: mpirun stops forwarding the
         // ranks' output once it is itself terminating, so a line printed now may never arrive.
         const int sig = g_stop_signal;
@@ -612,7 +613,6 @@ Trainer::Summary Trainer::Run() {
     }
     const bool by_steps = options_.ckpt_every > 0 && global_step_ % options_.ckpt_every == 0;
     if (ckpt_agreed_ || by_steps) {
-      const double t0 = Now();
       summary.last_checkpoint = SaveCheckpoint();
       saved_now = true;
       // The cost of periodic checkpoints, for choosing --ckpt-minutes (BENCHMARKS.md).
@@ -621,14 +621,13 @@ Trainer::Summary Trainer::Run() {
                   {"reason", by_steps ? "ckpt_every" : "ckpt_minutes"},
                   {"step", global_step_},
                   {"checkpoint", summary.last_checkpoint},
-                  {"checkpoint_seconds", Now() - t0}});
+                  {"checkpoint_seconds", last_ckpt_seconds_}});
     }
   }
   double final_seconds = 0;  // 0: the last periodic checkpoint was at the last step
   if (!saved_now) {
-    const double t0 = Now();
     summary.last_checkpoint = SaveCheckpoint();
-    final_seconds = Now() - t0;
+    final_seconds = last_ckpt_seconds_;
   }
   if (comm_.is_root() && !summary.stopped_by_signal)
     LogEvent({{"event", "finished"},

@@ -153,6 +153,7 @@ class Trainer {
   bool stop_agreed_ = false;  // the last step's allreduce: some rank had a stop signal
   bool ckpt_agreed_ = false;  // the last step's allreduce: rank 0's --ckpt-minutes timer expired
   double last_ckpt_time_ = 0;  // when the last checkpoint was written (or the run started)
+  double last_ckpt_seconds_ = 0;  // how long the last SaveCheckpoint took (for metrics.jsonl)
   int64_t steps_per_epoch_ = 0;
   int64_t window_frames_ = 0;  // frames per training window (for frames/s)
   std::unique_ptr<pipeline::DistributedSampler> sampler_;

@@ -20,6 +20,24 @@ namespace {
 
 model::ModelConfig Tiny() { return model::ModelConfig::Preset("tiny"); }  // GroupNorm: per-sample, exact
 
+// An out dir for a multi-rank run: made by rank 0 (which writes the checkpoints) and removed there at
+// the end of the scope; its path is known to every rank.
+class SharedTempDir {
+ public:
+  SharedTempDir(const Communicator& comm, const std::string& tag) {
+    if (comm.is_root()) {
+      dir_ = std::make_unique<rdvo::testing::TempDir>(tag);
+      path_ = dir_->path().string();
+    }
+    comm.BroadcastString(path_);
+  }
+  const std::string& path() const { return path_; }
+
+ private:
+  std::unique_ptr<rdvo::testing::TempDir> dir_;
+  std::string path_;
+};
+
 std::vector<TrainWindow> Windows(int n, uint64_t seed) {
   testing::SceneOptions so;
   so.height = Tiny().height;
@@ -85,8 +103,8 @@ TEST(TrainerMpi, ParametersAndBuffersBitIdenticalAfterSteps) {
       so.frames = 2;
       data = std::make_shared<VectorWindowSource>(testing::SceneWindows(so, 4, 31));
     }
-    std::string out = comm.is_root() ? std::string(rdvo::testing::TempDir("rdvo-mpi").path()) : std::string();
-    comm.BroadcastString(out);
+    const SharedTempDir dir(comm, "rdvo-mpi");
+    const std::string& out = dir.path();
     TrainOptions o = TrainOptions::Preset("paper");
     o.max_steps = 2;
     o.quiet = true;
@@ -101,7 +119,6 @@ TEST(TrainerMpi, ParametersAndBuffersBitIdenticalAfterSteps) {
     EXPECT_TRUE(torch::equal(mine, root)) << norm << ": rank " << comm.rank() << " differs by "
                                           << (mine - root).abs().max().item<double>();
     comm.Barrier();
-    if (comm.is_root()) std::filesystem::remove_all(out);
   }
 }
 
@@ -114,8 +131,8 @@ TEST(TrainerMpi, StopSignalOnOneRankAfterTheAllreduceStopsEveryRankTogether) {
   ASSERT_EQ(comm.world(), 2);
   SetCollectiveTimeout(60.0 * rdvo::testing::TimeoutScale());
   auto data = std::make_shared<VectorWindowSource>(Windows(4, 41));
-  std::string out = comm.is_root() ? std::string(rdvo::testing::TempDir("rdvo-mpi-stop").path()) : std::string();
-  comm.BroadcastString(out);
+  const SharedTempDir dir(comm, "rdvo-mpi-stop");
+  const std::string& out = dir.path();
   TrainOptions o = TrainOptions::Preset("paper");
   o.max_steps = 8;
   o.quiet = true;
@@ -142,7 +159,6 @@ TEST(TrainerMpi, StopSignalOnOneRankAfterTheAllreduceStopsEveryRankTogether) {
     EXPECT_EQ(last.value("step", -1), 3) << last;
   }
   comm.Barrier();
-  if (comm.is_root()) std::filesystem::remove_all(out);
 }
 
 // --ckpt-minutes: rank 0's clock decides and the step's allreduce carries the decision, so every
@@ -153,13 +169,8 @@ TEST(TrainerMpi, TimedCheckpointsAreAgreedByEveryRank) {
   ASSERT_EQ(comm.world(), 2);
   SetCollectiveTimeout(60.0 * rdvo::testing::TimeoutScale());
   auto data = std::make_shared<VectorWindowSource>(Windows(4, 43));
-  std::string out;
-  std::unique_ptr<rdvo::testing::TempDir> dir;
-  if (comm.is_root()) {
-    dir = std::make_unique<rdvo::testing::TempDir>("rdvo-mpi-timed");
-    out = dir->path().string();
-  }
-  comm.BroadcastString(out);
+  const SharedTempDir dir(comm, "rdvo-mpi-timed");
+  const std::string& out = dir.path();
   TrainOptions o = TrainOptions::Preset("paper");
   o.max_steps = 3;
   o.quiet = true;

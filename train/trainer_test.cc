@@ -232,6 +232,15 @@ TEST_F(TrainerTest, ASecondSigintEndsTheProcess) {
       ::testing::KilledBySignal(SIGINT), "");
 }
 
+// The `ckpt-N` dirs of an out dir, sorted.
+std::vector<std::string> CheckpointDirs(const fs::path& out) {
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(out))
+    if (e.path().filename().string().rfind("ckpt-", 0) == 0) names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
 // --ckpt-minutes (here: due after every step) and --keep-checkpoints 2: a checkpoint after each step,
 // only the newest two remain, `latest` names the last; with both off, only the final one is written.
 TEST_F(TrainerTest, TimedCheckpointsAndRetention) {
@@ -244,11 +253,7 @@ TEST_F(TrainerTest, TimedCheckpointsAndRetention) {
   Trainer t(o, Tiny(), data, nullptr, comm, (dir.path() / "a").string());
   const auto s = t.Run();
   EXPECT_EQ(s.steps, 4);
-  std::vector<std::string> names;
-  for (const auto& e : fs::directory_iterator(dir.path() / "a"))
-    if (e.path().filename().string().rfind("ckpt-", 0) == 0) names.push_back(e.path().filename().string());
-  std::sort(names.begin(), names.end());
-  EXPECT_EQ(names, (std::vector<std::string>{"ckpt-00000003", "ckpt-00000004"}));
+  EXPECT_EQ(CheckpointDirs(dir.path() / "a"), (std::vector<std::string>{"ckpt-00000003", "ckpt-00000004"}));
   EXPECT_EQ(ResolveCheckpoint((dir.path() / "a").string()), (dir.path() / "a" / "ckpt-00000004").string());
   // The options are part of the checkpoint and read back.
   const auto state = nlohmann::json::parse(std::ifstream(dir.path() / "a" / "ckpt-00000004" / "trainer_state.json"));
@@ -256,9 +261,7 @@ TEST_F(TrainerTest, TimedCheckpointsAndRetention) {
   // metrics.jsonl records each periodic checkpoint and its cost; the final one after step 4 is the
   // periodic one (not written twice).
   int events = 0;
-  std::ifstream metrics(dir.path() / "a" / "metrics.jsonl");
-  for (std::string line; std::getline(metrics, line);) {
-    const auto j = nlohmann::json::parse(line);
+  for (const auto& j : rdvo::testing::JsonLines(dir.path() / "a" / "metrics.jsonl")) {
     if (j.value("event", "") != "checkpoint") continue;
     ++events;
     EXPECT_EQ(j.value("reason", ""), "ckpt_minutes") << j;
@@ -274,10 +277,7 @@ TEST_F(TrainerTest, TimedCheckpointsAndRetention) {
   o.keep_checkpoints = 0;
   Trainer u(o, Tiny(), data, nullptr, comm, (dir.path() / "b").string());
   u.Run();
-  names.clear();
-  for (const auto& e : fs::directory_iterator(dir.path() / "b"))
-    if (e.path().filename().string().rfind("ckpt-", 0) == 0) names.push_back(e.path().filename().string());
-  EXPECT_EQ(names, (std::vector<std::string>{"ckpt-00000004"}));
+  EXPECT_EQ(CheckpointDirs(dir.path() / "b"), (std::vector<std::string>{"ckpt-00000004"}));
 }
 
 TEST_F(TrainerTest, NonFiniteLossSkipsTheStep) {
