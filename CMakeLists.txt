@@ -96,12 +96,18 @@ function(rdvo_scaled_timeout var seconds)
   set(${var} ${scaled} PARENT_SCOPE)
 endfunction()
 
+# main() of the GoogleTest binaries: GoogleTest's, plus the skip report of tests/skip_report.h (one line
+# per skipped test; exit 77 = every test skipped, which CTest shows as "Skipped").
+add_library(rdvo_gtest_main STATIC tests/gtest_main.cc)
+target_include_directories(rdvo_gtest_main PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(rdvo_gtest_main PUBLIC GTest::gtest)
+
 # rdvo_add_test(<name> SOURCES ... LIBS ... [LABELS ...] [TIMEOUT s])
 include(CTest)
 function(rdvo_add_test name)
   cmake_parse_arguments(A "TORCH" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${A_SOURCES})
-  target_link_libraries(${name} PRIVATE ${A_LIBS} GTest::gtest GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE ${A_LIBS} GTest::gtest rdvo_gtest_main)
   if(A_TORCH)
     rdvo_torch_target(${name})
   else()
@@ -112,7 +118,7 @@ function(rdvo_add_test name)
   endif()
   rdvo_scaled_timeout(A_TIMEOUT ${A_TIMEOUT})
   add_test(NAME ${name} COMMAND ${name})
-  set_tests_properties(${name} PROPERTIES TIMEOUT ${A_TIMEOUT}
+  set_tests_properties(${name} PROPERTIES TIMEOUT ${A_TIMEOUT} SKIP_RETURN_CODE 77
     ENVIRONMENT "RDVO_SOURCE_DIR=${CMAKE_SOURCE_DIR};RDVO_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1")
   if(A_LABELS)
     set_tests_properties(${name} PROPERTIES LABELS "${A_LABELS}")
@@ -129,3 +135,11 @@ add_subdirectory(train)
 add_subdirectory(apps)
 add_subdirectory(tests)
 add_subdirectory(bench)
+
+# Tests that run the `rdvo` binary (testing::RdvoBin) build it first: without it they would only skip.
+foreach(t eval_cli_test eval_odom_ref_test preprocess_bad_input_test preprocess_cli_test preprocess_synth_test
+        cli_test fault_test)
+  if(TARGET ${t})
+    add_dependencies(${t} rdvo)
+  endif()
+endforeach()

@@ -1,5 +1,7 @@
 #include "common/atomic_file.h"
 
+#include "tests/test_util.h"
+
 #include <gtest/gtest.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
@@ -209,7 +211,7 @@ TEST_F(AtomicFileTest, CommitDirectoryMovesAWholeTree) {
 // The durability order seen from outside the process (strace): the temp file is fsync'd before the
 // rename and the folder after it; kNoSync renames without any fsync.
 TEST_F(AtomicFileTest, SyncsTheFileBeforeTheRenameAndTheFolderAfter) {
-  if (std::system("strace -V >/dev/null 2>&1") != 0) GTEST_SKIP() << "strace is not installed (scripts/setup.sh installs it)";
+  RDVO_REQUIRE_PREREQUISITE(std::system("strace -V >/dev/null 2>&1") == 0, "strace (scripts/setup.sh installs it)");
   const std::string self = fs::read_symlink("/proc/self/exe").string();
   for (const bool sync : {true, false}) {
     SCOPED_TRACE(sync ? "kSync" : "kNoSync");

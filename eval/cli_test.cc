@@ -82,7 +82,7 @@ class EvalCli : public ::testing::Test {
 
 // ---------------------------------------------------------------------------------------------- infer
 TEST_F(EvalCli, InferMatchesTheStreamingLibrary) {
-  if (shared_.empty()) GTEST_SKIP() << "../shared/data is absent";
+  RDVO_REQUIRE_PREREQUISITE(!shared_.empty(), "../shared/data (real KITTI samples)");
   const fs::path ckpt = MakeCheckpoint(), out = tmp_ / "pred";
   const fs::path images = Drive0023() / "image_02" / "data";
   const CommandResult r = RunCommand(RdvoBin() + " infer --threads 1 --npy --checkpoint " + Q(ckpt) + " --input " +
@@ -203,7 +203,7 @@ TEST_F(EvalCli, EvalDepthFoldersRejectBadInputs) {
 
 // ------------------------------------------------------------------------------------------- eval-odom
 TEST_F(EvalCli, EvalOdomMatchesTheLibraryAndRejectsBadInputs) {
-  if (shared_.empty()) GTEST_SKIP() << "../shared/data is absent";
+  RDVO_REQUIRE_PREREQUISITE(!shared_.empty(), "../shared/data (real KITTI samples)");
   const fs::path gt_path = shared_ / "kitti_odom_poses" / "04.txt";
   const auto gt = geometry::ReadPoseFile(gt_path.string());
   std::vector<Eigen::Matrix4d> pred = gt.T_world_cam;
@@ -259,7 +259,7 @@ class EigenCli : public EvalCli {
  protected:
   void SetUp() override {
     EvalCli::SetUp();
-    if (shared_.empty()) GTEST_SKIP() << "../shared/data is absent";
+    RDVO_REQUIRE_PREREQUISITE(!shared_.empty(), "../shared/data (real KITTI samples)");
     ckpt_ = MakeCheckpoint();
     list_ = tmp_ / "list.txt";
     std::ofstream out(list_);

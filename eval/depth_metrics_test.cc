@@ -206,14 +206,14 @@ void CompareWithReference(bool resize, DepthCrop crop, bool median, double tol) 
 }
 
 TEST(DepthMetrics, AgreesWithNumpyReference) {
-  if (!HaveNumpy()) GTEST_SKIP() << "/usr/bin/python3 with numpy is absent: skipping the NumPy cross-check";
+  RDVO_REQUIRE_PREREQUISITE(HaveNumpy(), "/usr/bin/python3 with numpy (the NumPy cross-check)");
   CompareWithReference(false, DepthCrop::kGarg, false, 1e-6);
   CompareWithReference(false, DepthCrop::kNone, true, 1e-6);
   CompareWithReference(false, DepthCrop::kEigen, true, 1e-6);
 }
 
 TEST(DepthMetrics, AgreesWithNumpyReferenceWithResize) {
-  if (!HaveNumpy()) GTEST_SKIP() << "/usr/bin/python3 with numpy is absent: skipping the NumPy cross-check";
+  RDVO_REQUIRE_PREREQUISITE(HaveNumpy(), "/usr/bin/python3 with numpy (the NumPy cross-check)");
   CompareWithReference(true, DepthCrop::kGarg, true, 1e-6);
   CompareWithReference(true, DepthCrop::kNone, false, 1e-6);
 }

@@ -203,7 +203,7 @@ class EigenRunner : public ::testing::Test {
  protected:
   void SetUp() override {
     shared_ = rdvo::testing::SharedData();
-    if (shared_.empty()) GTEST_SKIP() << "../shared/data is absent (the calibration comes from it)";
+    RDVO_REQUIRE_PREREQUISITE(!shared_.empty(), "../shared/data (the calibration comes from it)");
     MakeLayout(shared_, tmp_.path(), {3, 5, 12, 20, 24});
     options_.kitti_raw = tmp_.path().string();
     options_.split_file = (tmp_ / "list.txt").string();

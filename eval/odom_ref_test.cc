@@ -153,13 +153,13 @@ void CompareOnSequence(const std::string& seq) {
 
 TEST(KittiOdomEvalReference, Sequence04) {
   RDVO_REQUIRE_SHARED_DATA(shared);
-  if (!HaveNumpy()) GTEST_SKIP() << "/usr/bin/python3 with numpy is absent: skipping the kitti-odom-eval cross-check";
+  RDVO_REQUIRE_PREREQUISITE(HaveNumpy(), "/usr/bin/python3 with numpy (the kitti-odom-eval cross-check)");
   CompareOnSequence("04");
 }
 
 TEST(KittiOdomEvalReference, Sequence10) {
   RDVO_REQUIRE_SHARED_DATA(shared);
-  if (!HaveNumpy()) GTEST_SKIP() << "/usr/bin/python3 with numpy is absent: skipping the kitti-odom-eval cross-check";
+  RDVO_REQUIRE_PREREQUISITE(HaveNumpy(), "/usr/bin/python3 with numpy (the kitti-odom-eval cross-check)");
   CompareOnSequence("10");
 }
 

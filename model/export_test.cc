@@ -23,9 +23,8 @@ bool PythonTorchAvailable() {
   return ok;
 }
 
-#define REQUIRE_PYTHON_TORCH()                                                                    \
-  if (!PythonTorchAvailable())                                                                    \
-  GTEST_SKIP() << kPython << " with python3-torch is absent: skipping the Python export round trip"
+#define REQUIRE_PYTHON_TORCH() \
+  RDVO_REQUIRE_PREREQUISITE(PythonTorchAvailable(), "/usr/bin/python3 with python3-torch (the Python export round trip)")
 
 class ExportTest : public ::testing::Test {
  protected:

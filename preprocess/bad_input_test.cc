@@ -96,8 +96,8 @@ void ExpectRefused(const CommandResult& r, const std::string& file, const std::s
   EXPECT_EQ(FilesUnder(out), std::vector<std::string>{}) << "left behind in " << out;
 }
 
-#define RDVO_REQUIRE_BIN()                  \
-  if (!fs::exists(testing::RdvoBin())) GTEST_SKIP() << "rdvo binary not built: " << testing::RdvoBin()
+#define RDVO_REQUIRE_BIN() \
+  RDVO_REQUIRE_PREREQUISITE(fs::exists(testing::RdvoBin()), "the rdvo binary at " + testing::RdvoBin())
 
 TEST(BadInput, ValidFolderIsAcceptedAsReference) {
   RDVO_REQUIRE_BIN();

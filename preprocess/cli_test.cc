@@ -18,7 +18,7 @@ using testing::RunCommand;
 
 TEST(PreprocessCli, FolderToShardsThenInspectVerifyAndDump) {
   RDVO_REQUIRE_SHARED_DATA(data);
-  if (!fs::exists(testing::RdvoBin())) GTEST_SKIP() << "rdvo binary not built: " << testing::RdvoBin();
+  RDVO_REQUIRE_PREREQUISITE(fs::exists(testing::RdvoBin()), "the rdvo binary at " + testing::RdvoBin());
   testing::TempDir tmp("cli");
   const fs::path seq = data / "kitti_odom_seq" / "KITTI_sequence_2";
   const std::string bin = testing::RdvoBin();
@@ -50,7 +50,7 @@ TEST(PreprocessCli, FolderToShardsThenInspectVerifyAndDump) {
 
 TEST(PreprocessCli, BadInputExitsNonZeroWithOneMessage) {
   RDVO_REQUIRE_SHARED_DATA(data);
-  if (!fs::exists(testing::RdvoBin())) GTEST_SKIP() << "rdvo binary not built: " << testing::RdvoBin();
+  RDVO_REQUIRE_PREREQUISITE(fs::exists(testing::RdvoBin()), "the rdvo binary at " + testing::RdvoBin());
   testing::TempDir tmp("clibad");
   std::ofstream(tmp / "calib.txt") << "1 2 3 4 5\n";
   const fs::path seq = data / "kitti_odom_seq" / "KITTI_sequence_1";

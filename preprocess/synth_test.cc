@@ -422,7 +422,7 @@ TEST_F(SynthTest, OptionsAreChecked) {
 
 TEST_F(SynthTest, CommandLine) {
   const std::string bin = rdvo::testing::RdvoBin();
-  if (!fs::exists(bin)) GTEST_SKIP() << "rdvo binary not built at '" << bin << "' (set RDVO_BIN)";
+  RDVO_REQUIRE_PREREQUISITE(fs::exists(bin), "the rdvo binary at '" + bin + "' (set RDVO_BIN)");
   TempDir dir("rdvo-synth");
   const auto ok = rdvo::testing::RunCommand(bin + " synth --out " + (dir / "out").string() +
                                             " --frames 3 --height 24 --width 64 --num-sequences 2 --stops --turns --seed 9");

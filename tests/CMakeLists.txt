@@ -1,5 +1,6 @@
 # Cross-folder and end-to-end tests (CLI, MPI, faults). Unit tests live beside the code they test.
 rdvo_add_test(cli_test SOURCES cli_test.cc LIBS rdvo_common)
+rdvo_add_test(skip_report_test SOURCES skip_report_test.cc LIBS rdvo_common TIMEOUT 60)
 
 # Real single-node Slurm running both sbatch files (cluster/slurm_test.sh; exit 77 = Slurm absent).
 add_test(NAME cluster_slurm COMMAND bash ${CMAKE_SOURCE_DIR}/cluster/slurm_test.sh $<TARGET_FILE:rdvo>)
@@ -9,7 +10,7 @@ set_tests_properties(cluster_slurm PROPERTIES LABELS cluster TIMEOUT 1500 SKIP_R
 # points by the test hooks of common/fault_hooks.h. One ctest entry per case (each < 60 s here).
 if(TARGET rdvo_train_testing)
   add_executable(fault_test fault_test.cc)
-  target_link_libraries(fault_test PRIVATE rdvo_train GTest::gtest GTest::gtest_main)
+  target_link_libraries(fault_test PRIVATE rdvo_train GTest::gtest rdvo_gtest_main)
   rdvo_torch_target(fault_test)
   foreach(case KillOneRank HungRankWatchdog SigtermToMpirun CtrlCWithDefaultOpenMpiSettings
           SigtermToMpirunWithAStopCheckpointTooSlowForTheGrace SigtermToOneRank
@@ -18,7 +19,7 @@ if(TARGET rdvo_train_testing)
           DiskFullPreprocess DiskFullCheckpoint PreprocessKilledMidShard)
     add_test(NAME fault_${case} COMMAND fault_test --gtest_filter=FaultTest.${case})
     rdvo_scaled_timeout(fault_timeout 180)
-    set_tests_properties(fault_${case} PROPERTIES LABELS fault TIMEOUT ${fault_timeout} RUN_SERIAL ON
+    set_tests_properties(fault_${case} PROPERTIES LABELS fault TIMEOUT ${fault_timeout} RUN_SERIAL ON SKIP_RETURN_CODE 77
       ENVIRONMENT "RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
   endforeach()
   # NaN/Inf in one rank's loss or input (RDVO_TEST_NAN_AT_STEP): in-process trainer under mpirun -np 2.

@@ -137,7 +137,7 @@ pid_t MarkerPid(const fs::path& marker) {
 class FaultTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (!fs::exists(RdvoBin())) GTEST_SKIP() << "rdvo binary not built: " << RdvoBin();
+    RDVO_REQUIRE_PREREQUISITE(fs::exists(RdvoBin()), "the rdvo binary at " + RdvoBin());
     const auto s = RunCommand(RdvoBin() + " synth --out " + Q(tmp_ / "synth") +
                               " --num-sequences 2 --frames 24 --height 32 --width 104 --seed 3");
     ASSERT_EQ(s.exit_code, 0) << s.output;

@@ -34,9 +34,29 @@ inline std::filesystem::path SharedData() {
   return {};
 }
 
+// True when the environment variable CI is set (and not "0" / "false"): .ci/run exports CI=1.
+inline bool UnderCi() {
+  const char* v = std::getenv("CI");
+  return v && *v && std::string(v) != "0" && std::string(v) != "false";
+}
+
+// A prerequisite that the project installs (scripts/setup.sh: python3 with torch and numpy, strace), builds
+// (the rdvo binary) or is given (../shared/data, which CI always has). Missing: the test is skipped on a
+// developer's machine (listed by the skip report, tests/skip_report.h) and fails under CI, naming it.
+// A statement in a test body or SetUp(); `prerequisite` is a string naming what is missing.
+#define RDVO_REQUIRE_PREREQUISITE(available, prerequisite)                                        \
+  switch (0)                                                                                      \
+  case 0:                                                                                         \
+  default:                                                                                        \
+    if (available) {                                                                              \
+    } else if (::rdvo::testing::UnderCi())                                                        \
+      FAIL() << "missing prerequisite (CI is set, so this fails instead of skipping): " << (prerequisite); \
+    else                                                                                          \
+      GTEST_SKIP() << "missing prerequisite: " << (prerequisite)
+
 #define RDVO_REQUIRE_SHARED_DATA(var)                                                         \
   const std::filesystem::path var = ::rdvo::testing::SharedData();                            \
-  if (var.empty()) GTEST_SKIP() << "../shared/data is absent: skipping the test on real KITTI data"
+  RDVO_REQUIRE_PREREQUISITE(!var.empty(), "../shared/data (real KITTI samples)")
 
 // Path of the built `rdvo` binary: $RDVO_BIN (set by CTest), else build/apps/rdvo next to this test
 // binary's folder (tests live in build/<folder>/), else `rdvo` on PATH.
