@@ -32,6 +32,9 @@ DECLARE_int32(synth_height);
 DECLARE_int32(synth_width);
 DECLARE_string(windows);  // apps/shared_flags.cc
 DEFINE_string(cache, "", "bench learn: folder of the synthetic data (default OUT/data; reused when it matches)");
+DEFINE_int32(eval_context, 0,
+             "bench learn: also score every checkpoint with this `rdvo infer --context` (e.g. the --learn-seq-len; "
+             "0 = only the streaming evaluation)");
 DEFINE_bool(learn_keep_checkpoints, false, "bench learn: keep every checkpoint (default: only the last of each run)");
 
 namespace rdvo::cli::bench {
@@ -55,6 +58,7 @@ int BenchLearn(int argc, char** argv) {
   o.out_dir = FLAGS_out.empty() ? "bench_learn" : FLAGS_out;
   o.cache_dir = FLAGS_cache;
   o.keep_checkpoints = FLAGS_learn_keep_checkpoints;
+  o.eval_context = FLAGS_eval_context;
   o.rdvo_bin = std::filesystem::read_symlink("/proc/self/exe").string();
   for (const auto& w : SplitList(FLAGS_windows)) o.windows.push_back(std::stoi(w));
   const std::vector<std::string> extra = SplitList(FLAGS_train_args, ' ');

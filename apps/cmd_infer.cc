@@ -11,6 +11,10 @@
 DEFINE_string(input, "", "Image folder (sorted *.png/*.jpg), video file, or HDF5 shard (*.h5; see --drive)");
 DECLARE_string(calib);  // shared (apps/shared_flags.cc) scaled K -> out/calib.txt");
 DEFINE_int32(reset_every, 0, "Restart both nets' LSTM states every N frames (0 = never; window-size ablation)");
+DEFINE_int32(context, 0,
+             "Frames of context per output frame: each frame's depth and pose come from fresh LSTM states run "
+             "over the last N frames (N network steps per frame). Set it to the training window length "
+             "(--seq-len) for unsupervised models (BENCHMARKS.md, lab notebook 9). 0 = carry the states for ever");
 DEFINE_bool(npy, false, "Also write float32 depth (metres) as out/npy/<frame>.npy");
 DEFINE_bool(preview, true, "Write colour-mapped inverse-depth previews to out/preview/");
 DEFINE_int64(max_frames, 0, "Stop after this many frames (0 = all)");
@@ -30,6 +34,7 @@ int Run(int argc, char** argv) {
     o.out = FLAGS_out;
     o.calib = FLAGS_calib;
     o.reset_every = FLAGS_reset_every;
+    o.context = FLAGS_context;
     o.write_npy = FLAGS_npy;
     o.write_preview = FLAGS_preview;
     o.max_frames = FLAGS_max_frames;
@@ -50,5 +55,5 @@ int Run(int argc, char** argv) {
 
 RDVO_REGISTER_COMMAND("infer", "Stream a video or image folder through the nets: depth PNGs + trajectory",
                       "rdvo infer --checkpoint CKPT --input DIR|VIDEO|SHARD --out DIR [--calib FILE] "
-                      "[--reset-every N] [--npy]",
+                      "[--context N | --reset-every N] [--npy]",
                       Run);

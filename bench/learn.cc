@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <regex>
 #include <sstream>
 #include <stdexcept>
@@ -210,7 +211,7 @@ SequencePrediction PredictSequence(const model::LoadedModel& m, const HeldOutSeq
   const auto& cfg = m.config;
   const cv::Mat first = eval::ReadRgbImage(s.images[0]);
   const Eigen::Matrix3d K_net = eval::ScaleIntrinsics(s.K, first.cols, first.rows, cfg.width, cfg.height);
-  eval::StreamingInference stream(m.depth, m.pose, cfg, 0, K_net);
+  eval::StreamingInference stream(m.depth, m.pose, cfg, 0, K_net, o.context);
   Eigen::Matrix4d T_world_cam_net = Eigen::Matrix4d::Identity();  // chained from the pose net's own poses
   eval::DepthEvalOptions eo;
   eo.crop = eval::DepthCrop::kNone;
@@ -323,6 +324,7 @@ void LearnBenchOptions::Check() const {
   if (runs.empty()) fail("no runs");
   if (eval_every < 1) fail("--eval-every must be >= 1");
   if (ranks < 1 || threads < 1) fail("--ranks and --threads must be >= 1");
+  if (eval_context < 0 || eval_context == 1) fail("--eval-context must be 0 (off) or >= 2");
   if (out_dir.empty()) fail("--out is required");
   if (rdvo_bin.empty()) fail("the rdvo binary is unknown");
   for (const auto& r : runs)
@@ -368,20 +370,27 @@ struct Row {
   int64_t step = 0;
   double minutes = 0;
   HeldOutMetrics m;
+  std::optional<HeldOutMetrics> ctx;  // with the --eval-context inference context
 };
 
-void PrintTable(const std::string& title, const std::vector<Row>& rows) {
+void PrintTable(const std::string& title, const std::vector<Row>& rows, int context) {
   std::printf("\n%s\n\n", title.c_str());
+  if (context > 0) std::printf("(every row twice: states carried over each whole sequence, then `ctx`: %d-frame context)\n\n", context);
   std::printf("| step | train min | AbsRel | SqRel | RMSE | δ<1.25 | t_err %% | r_err °/100m | ATE m | t_err net %% | r_err net | segments |\n");
   std::printf("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
-  for (const auto& r : rows)
-    std::printf("| %ld | %.1f | %.4f | %.3f | %.3f | %.3f | %.2f | %.2f | %.2f | %.2f | %.2f | %ld |\n",
-                static_cast<long>(r.step), r.minutes, r.m.abs_rel, r.m.sq_rel, r.m.rmse, r.m.a1, r.m.t_err, r.m.r_err,
-                r.m.ate, r.m.t_err_net, r.m.r_err_net, static_cast<long>(r.m.segments));
+  for (const auto& r : rows) {
+    const auto print = [&](const char* label, const HeldOutMetrics& m) {
+      std::printf("| %ld%s | %.1f | %.4f | %.3f | %.3f | %.3f | %.2f | %.2f | %.2f | %.2f | %.2f | %ld |\n",
+                  static_cast<long>(r.step), label, r.minutes, m.abs_rel, m.sq_rel, m.rmse, m.a1, m.t_err, m.r_err,
+                  m.ate, m.t_err_net, m.r_err_net, static_cast<long>(m.segments));
+    };
+    print("", r.m);
+    if (r.ctx) print(" ctx", *r.ctx);
+  }
   std::fflush(stdout);
 }
 
-void WritePlots(const fs::path& dir, const std::vector<Row>& rows, const std::vector<LearnRun>& runs) {
+void WritePlots(const fs::path& dir, const std::vector<Row>& rows, const std::vector<LearnRun>& runs, int context) {
   fs::create_directories(dir);
   static const unsigned char colours[][3] = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44}, {214, 39, 40},
                                              {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127}};
@@ -391,18 +400,20 @@ void WritePlots(const fs::path& dir, const std::vector<Row>& rows, const std::ve
   for (const auto& [key, label] : metrics) {
     for (const bool by_time : {false, true}) {
       std::vector<eval::PlotSeries> series;
-      for (size_t k = 0; k < runs.size(); ++k) {
+      for (size_t n = 0; n < runs.size() * (context > 0 ? 2 : 1); ++n) {
+        const size_t k = n % runs.size();
+        const bool with_context = n >= runs.size();
         eval::PlotSeries s;
-        s.name = runs[k].name;
-        s.r = colours[k % 8][0];
-        s.g = colours[k % 8][1];
-        s.b = colours[k % 8][2];
+        s.name = with_context ? runs[k].name + " (" + std::to_string(context) + "-frame context)" : runs[k].name;
+        s.r = colours[n % 8][0];
+        s.g = colours[n % 8][1];
+        s.b = colours[n % 8][2];
         s.markers = true;
         for (const auto& r : rows) {
-          if (r.run != runs[k].name) continue;
-          const json j = r.m.ToJson();
+          if (r.run != runs[k].name || (with_context && !r.ctx)) continue;
+          const json j = with_context ? r.ctx->ToJson() : r.m.ToJson();
           const double y = j.at(key).get<double>();
-          if ((key == "t_err" || key == "r_err") && r.m.segments == 0) continue;
+          if ((key == "t_err" || key == "r_err") && j.at("segments").get<int64_t>() == 0) continue;
           s.points.push_back({by_time ? r.minutes : static_cast<double>(r.step), y});
         }
         if (!s.points.empty()) series.push_back(std::move(s));
@@ -460,9 +471,18 @@ int RunLearnBenchmark(const LearnBenchOptions& o) {
       const auto it = times.find(r.step);
       r.minutes = it == times.end() ? 0.0 : it->second / 60.0;
       r.m = EvaluateCheckpoint(ckpts[k].second, data.test, eo);
+      if (o.eval_context > 0) {
+        EvalOptions ec = eo;
+        ec.context = o.eval_context;
+        r.ctx = EvaluateCheckpoint(ckpts[k].second, data.test, ec);
+      }
       rows.push_back(r);
       json line = {{"run", run.name},   {"config", run.config}, {"preset", run.preset}, {"mode", run.mode},
                    {"step", r.step},    {"train_minutes", r.minutes}, {"metrics", r.m.ToJson()}};
+      if (r.ctx) {
+        line["eval_context"] = o.eval_context;
+        line["context_metrics"] = r.ctx->ToJson();
+      }
       files::AppendLine((out / "learn.jsonl").string(), line.dump());
       if (!o.keep_checkpoints && k + 1 < ckpts.size()) fs::remove_all(ckpts[k].second);
     }
@@ -470,7 +490,7 @@ int RunLearnBenchmark(const LearnBenchOptions& o) {
     std::snprintf(title, sizeof(title), "### %s (config %s, preset %s, %s; %ld steps, %.1f min wall incl. checkpoints)",
                   run.name.c_str(), run.config.c_str(), run.preset.c_str(), run.mode.c_str(),
                   static_cast<long>(run.steps), train_wall / 60.0);
-    PrintTable(title, rows);
+    PrintTable(title, rows, o.eval_context);
     json s = {{"run", run.name}, {"train_wall_minutes", train_wall / 60.0}};
     if (!o.windows.empty() && !ckpts.empty()) {
       const auto ab = WindowAblation(ckpts.back().second, data.test, o.windows, 5, eo.median_scaling);
@@ -483,7 +503,7 @@ int RunLearnBenchmark(const LearnBenchOptions& o) {
     }
     summary.push_back(s);
     all_rows.insert(all_rows.end(), rows.begin(), rows.end());
-    WritePlots(out / "plots", all_rows, o.runs);
+    WritePlots(out / "plots", all_rows, o.runs, o.eval_context);
   }
   files::WriteFileAtomic((out / "summary.json").string(), summary.dump(2) + "\n");
   std::printf("\nbench learn: %s/learn.jsonl, plots in %s/plots\n", o.out_dir.c_str(), o.out_dir.c_str());

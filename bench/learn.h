@@ -79,6 +79,7 @@ struct HeldOutMetrics {
 struct EvalOptions {
   bool median_scaling = false;  // per-image median scaling (unsupervised models)
   int depth_every = 2;          // score every n-th frame's depth
+  int context = 0;              // eval::StreamingInference context (0 = states carried over the whole sequence)
   double max_depth = 80;
 };
 HeldOutMetrics EvaluateCheckpoint(const std::string& checkpoint_dir, const std::vector<HeldOutSequence>& sequences,
@@ -107,6 +108,7 @@ struct LearnBenchOptions {
   int ranks = 2, threads = 1;    // mpirun -np ranks, --threads per rank
   uint64_t seed = 1;             // training seed (init + shuffling)
   std::vector<int> windows;      // window ablation on each run's last checkpoint (empty = none)
+  int eval_context = 0;          // also score every checkpoint with this inference context (`rdvo infer --context`)
   std::string out_dir;           // runs, learn.jsonl, plots
   std::string cache_dir;         // synthetic data (default out_dir/data)
   std::string rdvo_bin;          // the `rdvo` binary that trains

@@ -246,9 +246,12 @@ torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width) {
 }
 
 StreamingInference::StreamingInference(model::DepthNet depth, model::PoseNet pose, const model::ModelConfig& config,
-                                       int reset_every, std::optional<Eigen::Matrix3d> K_net)
-    : config_(config), runner_(std::move(depth), std::move(pose)), reset_every_(reset_every) {
+                                       int reset_every, std::optional<Eigen::Matrix3d> K_net, int context)
+    : config_(config), runner_(std::move(depth), std::move(pose), context), reset_every_(reset_every) {
   if (reset_every < 0) throw std::invalid_argument("reset_every must be >= 0");
+  if (context < 0 || context == 1)
+    throw std::invalid_argument("context must be 0 (unbounded) or >= 2 (one frame has no previous view for a pose)");
+  if (context > 0 && reset_every > 0) throw std::invalid_argument("give either a context or reset_every, not both");
   if (K_net) {
     K_tensor_ = torch::empty({1, 3, 3}, torch::kFloat32);
     for (int r = 0; r < 3; ++r)
@@ -263,7 +266,7 @@ StreamingInference::Result StreamingInference::Step(const torch::Tensor& frame) 
               frame.sizes());
   torch::NoGradGuard no_grad;
   if (reset_every_ > 0 && frames_ > 0 && frames_ % reset_every_ == 0) runner_.Reset();
-  const bool first = runner_.frames_seen() == 0;
+  const bool first = runner_.history() == 0;
   const auto out = runner_.Step(frame);
   Result r;
   r.inv_depth = out.inv_depth;
@@ -290,6 +293,8 @@ void InferOptions::Check() const {
   if (input.empty()) throw std::invalid_argument("--input is required");
   if (out.empty()) throw std::invalid_argument("--out is required");
   if (reset_every < 0) throw std::invalid_argument("--reset-every must be >= 0");
+  if (context < 0 || context == 1) throw std::invalid_argument("--context must be 0 (unbounded) or >= 2");
+  if (context > 0 && reset_every > 0) throw std::invalid_argument("--context and --reset-every exclude each other");
   if (max_frames < 0) throw std::invalid_argument("max_frames must be >= 0");
 }
 
@@ -322,7 +327,8 @@ InferSummary RunInference(const InferOptions& options) {
       if (cfg.pose_refine() && !K_net)
         LOG(WARNING) << "rdvo infer: the model refines its poses photometrically, which needs the camera "
                         "intrinsics: give --calib (the pose net's own poses are used)";
-      stream = std::make_unique<StreamingInference>(loaded.depth, loaded.pose, cfg, options.reset_every, K_net);
+      stream = std::make_unique<StreamingInference>(loaded.depth, loaded.pose, cfg, options.reset_every, K_net,
+                                                    options.context);
     }
     const torch::Tensor x = FrameToTensor(frame.rgb, cfg.height, cfg.width);
     const auto t0 = std::chrono::steady_clock::now();
@@ -372,6 +378,7 @@ InferSummary RunInference(const InferOptions& options) {
   info["input"] = options.input;
   info["frames"] = summary.frames;
   info["reset_every"] = options.reset_every;
+  info["context"] = options.context;
   info["pose_refinement"] = cfg.pose_refine() && K_src.has_value();
   info["timestamps_from_source"] = all_timestamps;
   info["frames_per_second"] = summary.frames_per_second;

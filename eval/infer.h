@@ -1,9 +1,12 @@
 // Streaming inference: frames of any length through DepthNet + PoseNet carrying both nets' ConvLSTM states
-// (model::SequenceRunner), resized to the checkpoint's input size. Writes depth PNG16 (metres * 256),
+// (model::SequenceRunner / ContextRunner), resized to the checkpoint's input size. Writes depth PNG16 (metres * 256),
 // colour-mapped previews, optional float32 .npy, and the trajectory chained from the pose net's
 // P_{t->t-1} = T_{t-1}_t:  T_world_cam[t] = T_world_cam[t-1] * T_{t-1}_t,  T_world_cam[0] = I.
 // With reset_every = N the states restart every N frames (window-size ablation); the first frame after a
 // reset has no previous view, so its relative pose is identity (the chain continues from the last pose).
+// With context = N >= 2 every frame's depth and pose come from fresh states run over the last N frames
+// (model::ContextRunner: N network steps per frame, batched): the nets see what their training windows
+// showed them, however long the video. 0 = unbounded (the paper's streaming; one step per frame).
 #pragma once
 
 #include <opencv2/core/mat.hpp>
@@ -55,7 +58,7 @@ class StreamingInference {
   // K_net: intrinsics at the network resolution. The config's pose refinement (pose_refine_iterations)
   // needs them; without them the pose net's poses are used as they are.
   StreamingInference(model::DepthNet depth, model::PoseNet pose, const model::ModelConfig& config,
-                     int reset_every = 0, std::optional<Eigen::Matrix3d> K_net = std::nullopt);
+                     int reset_every = 0, std::optional<Eigen::Matrix3d> K_net = std::nullopt, int context = 0);
 
   struct Result {
     torch::Tensor inv_depth;      // [1, 1, H, W] at the network resolution
@@ -71,7 +74,7 @@ class StreamingInference {
 
  private:
   model::ModelConfig config_;
-  model::SequenceRunner runner_;
+  model::ContextRunner runner_;
   int reset_every_ = 0;
   int64_t frames_ = 0;
   torch::Tensor K_tensor_;    // [1, 3, 3] float, K at the network resolution; undefined = no refinement
@@ -85,6 +88,7 @@ struct InferOptions {
   std::string out;         // output folder (created)
   std::string calib;       // optional K / P file for the source resolution
   int reset_every = 0;     // 0 = never
+  int context = 0;         // frames of context per output frame (0 = unbounded streaming; else >= 2)
   bool write_npy = false;
   bool write_preview = true;
   int64_t max_frames = 0;  // 0 = all

@@ -10,6 +10,8 @@
 #include <fstream>
 #include <random>
 
+#include <nlohmann/json.hpp>
+
 #include "eval/depth_metrics.h"
 #include "eval/npy.h"
 #include "geometry/pose_io.h"
@@ -164,6 +166,43 @@ TEST_F(InferTest, ResetEveryEqualsSeparateRuns) {
   EXPECT_GT(pose[9].abs().max().item<double>(), 0.0);
 }
 
+// --context N: every frame's depth and pose are the last of a window of N frames from fresh states (here
+// rebuilt independently with RunSequence per window), and the trajectory chains those poses.
+TEST_F(InferTest, ContextGivesEveryFrameTheLastOfAFreshWindow) {
+  TempDir tmp("infer");
+  auto m = MakeModel(tmp / "ckpt");
+  const int64_t T = 12, N = 3;
+  const auto images = RandomFrames(T, m.config);
+  torch::NoGradGuard ng;
+  StreamingInference stream(m.depth, m.pose, m.config, 0, std::nullopt, N);
+  Eigen::Matrix4d T_world = Eigen::Matrix4d::Identity();
+  for (int64_t t = 0; t < T; ++t) {
+    const auto r = stream.Step(images.select(1, t));
+    const int64_t begin = std::max<int64_t>(0, t - N + 1);
+    const auto ref = model::RunSequence(m.depth, m.pose, images.slice(1, begin, t + 1));
+    const auto xi = ref.inv_depth.select(1, t - begin), p = ref.pose_vec.select(1, t - begin);
+    EXPECT_LT(((r.inv_depth - xi).abs() / xi).max().item<double>(), 1e-5) << t;
+    EXPECT_LT((r.pose_vec - p).abs().max().item<double>(), 1e-6) << t;
+    T_world = T_world * PoseVecToEigenForTest(p, m.config.rotation);
+    EXPECT_LT((r.T_world_cam - T_world).norm(), 1e-5) << t;
+    if (t > 0) EXPECT_GT(r.pose_vec.abs().max().item<double>(), 0.0) << "only frame 0 has no previous view";
+  }
+  // A one-frame context has no pose, and a context does not combine with --reset-every.
+  EXPECT_THROW(StreamingInference(m.depth, m.pose, m.config, 0, std::nullopt, 1), std::invalid_argument);
+  EXPECT_THROW(StreamingInference(m.depth, m.pose, m.config, 10, std::nullopt, 3), std::invalid_argument);
+  InferOptions o;
+  o.checkpoint = "c";
+  o.input = "i";
+  o.out = "o";
+  o.context = 1;
+  EXPECT_THROW(o.Check(), std::invalid_argument);
+  o.context = 2;
+  o.reset_every = 5;
+  EXPECT_THROW(o.Check(), std::invalid_argument);
+  o.reset_every = 0;
+  EXPECT_NO_THROW(o.Check());
+}
+
 TEST_F(InferTest, RunInferenceWritesDepthAndTrajectories) {
   TempDir tmp("infer");
   MakeModel(tmp / "ckpt");
@@ -217,6 +256,17 @@ TEST_F(InferTest, RunInferenceWritesDepthAndTrajectories) {
   EXPECT_NEAR(K[0], 500.0 * c.width / 248, 1e-9);
   EXPECT_NEAR(K[2], (123.5 + 0.5) * c.width / 248 - 0.5, 1e-9);
   EXPECT_NEAR(K[5], (37 + 0.5) * c.height / 75.0 - 0.5, 1e-9);
+  EXPECT_EQ(nlohmann::json::parse(std::ifstream(tmp / "out" / "infer.json")).at("context").get<int>(), 0);
+
+  // With a 2-frame context: recorded, and the depth of a late frame differs from the carried stream's.
+  o.context = 2;
+  o.out = (tmp / "out2").string();
+  RunInference(o);
+  EXPECT_EQ(nlohmann::json::parse(std::ifstream(tmp / "out2" / "infer.json")).at("context").get<int>(), 2);
+  const cv::Mat late = ReadNpyImage((tmp / "out" / "npy" / (s.names[11] + ".npy")).string());
+  const cv::Mat late2 = ReadNpyImage((tmp / "out2" / "npy" / (s.names[11] + ".npy")).string());
+  EXPECT_GT(cv::norm(late, late2, cv::NORM_INF), 1e-3);
+  o.context = 0;
 
   // Bad input: one clear error.
   o.input = (tmp / "nothing").string();

@@ -114,6 +114,13 @@ void WriteLinePlot(const std::string& path_stem, const std::vector<PlotSeries>& 
   cv::putText(img, options.x_label, {int(0.5 * (f.left + f.right)) - 40, options.height - 20},
               cv::FONT_HERSHEY_SIMPLEX, 0.5, black, 1, cv::LINE_AA);
   cv::putText(img, options.y_label, {5, int(f.top) - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
+  // Legend at the top right, as wide as its longest name (kept inside the frame).
+  int legend_w = 0;
+  for (const auto& s : series) {
+    int baseline = 0;
+    legend_w = std::max(legend_w, cv::getTextSize(s.name, cv::FONT_HERSHEY_SIMPLEX, 0.45, 1, &baseline).width);
+  }
+  const double legend_text_x = std::max(f.left + 35, f.right - 8 - legend_w), legend_line_x = legend_text_x - 30;
   int legend_y = int(f.top) + 18;
   for (const auto& s : series) {
     const cv::Scalar colour(s.b, s.g, s.r);
@@ -122,8 +129,8 @@ void WriteLinePlot(const std::string& path_stem, const std::vector<PlotSeries>& 
     if (pts.size() > 1) cv::polylines(img, pts, false, colour, 2, cv::LINE_AA);
     if (s.markers || pts.size() == 1)
       for (const auto& p : pts) cv::circle(img, p, 3, colour, cv::FILLED, cv::LINE_AA);
-    cv::line(img, {int(f.right) - 150, legend_y - 4}, {int(f.right) - 125, legend_y - 4}, colour, 2);
-    cv::putText(img, s.name, {int(f.right) - 120, legend_y}, cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
+    cv::line(img, {int(legend_line_x), legend_y - 4}, {int(legend_line_x) + 25, legend_y - 4}, colour, 2);
+    cv::putText(img, s.name, {int(legend_text_x), legend_y}, cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
     legend_y += 18;
   }
   const fs::path png = path_stem + ".png", svg = path_stem + ".svg";
@@ -178,7 +185,7 @@ void WriteLinePlot(const std::string& path_stem, const std::vector<PlotSeries>& 
     std::snprintf(buf, sizeof(buf),
                   "<line x1=\"%.2f\" y1=\"%.2f\" x2=\"%.2f\" y2=\"%.2f\" stroke=\"%s\" stroke-width=\"2\"/>\n"
                   "<text x=\"%.2f\" y=\"%.2f\" font-size=\"12\">",
-                  f.right - 150, ly - 4, f.right - 125, ly - 4, colour, f.right - 120, ly);
+                  legend_line_x, ly - 4, legend_line_x + 25, ly - 4, colour, legend_text_x, ly);
     s += buf;
     s += Escape(ser.name) + "</text>\n";
     ly += 18;

@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
 
 #include "model/config.h"
@@ -27,6 +28,20 @@ ModelConfig Sized(const std::string& preset, int h, int w) {
   // Narrow the big presets so the test stays fast; the topology is unchanged.
   if (preset == "paper" || preset == "official") c.width_mult = 0.125;
   return c;
+}
+
+// The tiny nets, randomly initialised, in eval mode.
+struct EvalNets {
+  ModelConfig config;
+  DepthNet depth;
+  PoseNet pose;
+};
+EvalNets TinyEvalNets() {
+  const ModelConfig c = ModelConfig::Preset("tiny");
+  EvalNets n{c, DepthNet(c), PoseNet(c)};
+  n.depth->eval();
+  n.pose->eval();
+  return n;
 }
 
 void ExpectValidOutputs(const ModelConfig& c, const SequenceOutput& out, int64_t B, int64_t T) {
@@ -103,11 +118,7 @@ TEST_F(NetsTest, TrainModeShapesAndBatchNormAtOneByOne) {
 }
 
 TEST_F(NetsTest, StateIsRealRecurrence) {
-  const ModelConfig c = ModelConfig::Preset("tiny");
-  DepthNet depth(c);
-  PoseNet pose(c);
-  depth->eval();
-  pose->eval();
+  auto [c, depth, pose] = TinyEvalNets();
   torch::NoGradGuard no_grad;
   const auto f0 = torch::rand({1, 3, c.height, c.width});
   const auto f1 = torch::rand({1, 3, c.height, c.width});
@@ -172,12 +183,52 @@ TEST_F(NetsTest, SequenceEqualsFrameByFrame) {
   }
 }
 
+// The bounded-context runner against its definition: frame t's output is a fresh SequenceRunner's output
+// for frame t after frames t-context+1 .. t-1 (an independent run, one window at a time).
+TEST_F(NetsTest, ContextRunnerEqualsFreshWindowsEndingAtEachFrame) {
+  auto [c, depth, pose] = TinyEvalNets();
+  torch::NoGradGuard no_grad;
+  const int64_t T = 8;
+  const auto images = torch::rand({1, T, 3, c.height, c.width});
+  for (int64_t context : {1, 2, 3, 5}) {
+    ContextRunner windowed(depth, pose, context);
+    EXPECT_EQ(windowed.history(), 0);
+    for (int64_t t = 0; t < T; ++t) {
+      const auto out = windowed.Step(images.select(1, t));
+      const int64_t begin = std::max<int64_t>(0, t - context + 1);
+      const SequenceOutput ref = RunSequence(depth, pose, images.narrow(1, begin, t - begin + 1));
+      const auto ref_xi = ref.inv_depth.select(1, t - begin), ref_p = ref.pose_vec.select(1, t - begin);
+      ASSERT_EQ(out.inv_depth.sizes(), ref_xi.sizes());
+      // Relative: an explicit zero state and an empty one agree up to float rounding (conv_lstm.h).
+      EXPECT_LT(((out.inv_depth - ref_xi).abs() / ref_xi.abs()).max().item<double>(), 1e-5)
+          << "context " << context << " t " << t;
+      EXPECT_LT((out.pose_vec - ref_p).abs().max().item<double>(), 1e-6) << "context " << context << " t " << t;
+      // The oldest open window after frame t: the one that started at max(0, t - context + 2).
+      EXPECT_EQ(windowed.history(), std::min<int64_t>(t + 1, context - 1)) << "context " << context << " t " << t;
+    }
+  }
+  // The windows matter: after 8 frames, a 2-frame context differs from the unbounded stream ...
+  ContextRunner bounded(depth, pose, 2), unbounded(depth, pose, 0);
+  SequenceRunner stream(depth, pose);
+  torch::Tensor a, b, s;
+  for (int64_t t = 0; t < T; ++t) {
+    a = bounded.Step(images.select(1, t)).inv_depth;
+    b = unbounded.Step(images.select(1, t)).inv_depth;
+    s = stream.Step(images.select(1, t)).inv_depth;
+  }
+  EXPECT_GT(((a - s).abs() / s.abs()).max().item<double>(), 1e-3);
+  // ... and context 0 is the unbounded stream.
+  EXPECT_TRUE(torch::equal(b, s));
+  EXPECT_EQ(unbounded.history(), T);
+  // Reset() starts over.
+  bounded.Reset();
+  EXPECT_EQ(bounded.history(), 0);
+  EXPECT_LT((bounded.Step(images.select(1, 0)).inv_depth - RunSequence(depth, pose, images.narrow(1, 0, 1)).inv_depth.select(1, 0))
+                .abs().max().item<double>(), 1e-5);
+}
+
 TEST_F(NetsTest, ForwardBackwardHalvesMatchSeparateRuns) {
-  const ModelConfig c = ModelConfig::Preset("tiny");
-  DepthNet depth(c);
-  PoseNet pose(c);
-  depth->eval();
-  pose->eval();
+  auto [c, depth, pose] = TinyEvalNets();
   torch::NoGradGuard no_grad;
   const auto images = torch::rand({2, 4, 3, c.height, c.width});
   const auto fb = RunForwardBackward(depth, pose, images);

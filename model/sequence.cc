@@ -59,4 +59,61 @@ void SequenceRunner::DetachState() {
   pose_state_ = pose_state_.Detached();
 }
 
+namespace {
+// The state with one more row of zeros at the end (a window starting at this frame).
+RecurrentState WithZeroRow(const RecurrentState& s) {
+  RecurrentState out;
+  out.levels.reserve(s.levels.size());
+  for (const auto& l : s.levels)
+    out.levels.push_back({torch::cat({l.h, torch::zeros_like(l.h.narrow(0, 0, 1))}, 0),
+                          torch::cat({l.c, torch::zeros_like(l.c.narrow(0, 0, 1))}, 0)});
+  return out;
+}
+}  // namespace
+
+ContextRunner::ContextRunner(DepthNet depth, PoseNet pose, int64_t context)
+    : depth_(std::move(depth)), pose_(std::move(pose)), context_(context) {
+  TORCH_CHECK(context >= 0, "ContextRunner: context must be >= 0 (0 = unbounded), got ", context);
+}
+
+SequenceRunner::StepOutput ContextRunner::Step(const torch::Tensor& frame) {
+  TORCH_CHECK(frame.dim() == 4 && frame.size(0) == 1 && frame.size(1) == 3,
+              "ContextRunner::Step: expected frame [1,3,H,W], got ", frame.sizes());
+  // Open a window at this frame unless the one unbounded window is already running.
+  const bool open = context_ > 0 || window_frames_.empty();
+  if (open) {
+    if (!window_frames_.empty()) {  // an empty state is all zeros: nothing to append to
+      depth_state_ = WithZeroRow(depth_state_);
+      pose_state_ = WithZeroRow(pose_state_);
+    }
+    window_frames_.push_back(0);
+  }
+  const int64_t rows = static_cast<int64_t>(window_frames_.size());
+  const torch::Tensor x = frame.expand({rows, frame.size(1), frame.size(2), frame.size(3)});
+  auto [inv_depth, depth_next] = depth_->forward(x, depth_state_);
+  auto [pose_vec, pose_next] = pose_->forward(x, inv_depth, pose_state_);
+  SequenceRunner::StepOutput out{inv_depth.narrow(0, 0, 1), pose_vec.narrow(0, 0, 1)};
+  if (window_frames_.front() == 0) out.pose_vec = torch::zeros_like(out.pose_vec);  // first frame: identity
+  depth_state_ = std::move(depth_next);
+  pose_state_ = std::move(pose_next);
+  for (auto& n : window_frames_) ++n;
+  if (context_ > 0 && window_frames_.front() == context_) {  // the oldest window is complete: close it
+    window_frames_.erase(window_frames_.begin());
+    if (window_frames_.empty()) {
+      depth_state_ = {};
+      pose_state_ = {};
+    } else {
+      depth_state_ = depth_state_.Slice(1, rows - 1);
+      pose_state_ = pose_state_.Slice(1, rows - 1);
+    }
+  }
+  return out;
+}
+
+void ContextRunner::Reset() {
+  depth_state_ = {};
+  pose_state_ = {};
+  window_frames_.clear();
+}
+
 }  // namespace rdvo::model

@@ -9,6 +9,7 @@
 #include <torch/types.h>
 
 #include <cstdint>
+#include <vector>
 
 #include "model/depth_net.h"
 #include "model/pose_net.h"
@@ -56,6 +57,31 @@ class SequenceRunner {
   DepthState depth_state_;
   PoseState pose_state_;
   int64_t frames_seen_ = 0;
+};
+
+// Streaming inference with a bounded context: the output at frame t is what SequenceRunner gives for frame t
+// when started from fresh states at frame t - context + 1 (at frame 0 near the start), i.e. the last frame
+// of a `context`-frame window: the situation the nets were trained in. The `context` overlapping windows
+// run as one batch of `context` rows (oldest first; the newest starts from zero states each frame), so a
+// frame costs `context` network steps but only one call per net. context = 0: unbounded, the same as
+// SequenceRunner (one row, states carried for ever). context = 1 is single-view (no pose: identity).
+class ContextRunner {
+ public:
+  ContextRunner(DepthNet depth, PoseNet pose, int64_t context);
+  // frame [1,3,H,W]; H, W fixed until Reset(). Returns the output row (batch 1).
+  SequenceRunner::StepOutput Step(const torch::Tensor& frame);
+  void Reset();
+  int64_t context() const { return context_; }
+  // Frames the output window had seen before the next Step (0: that step's pose is identity by definition).
+  int64_t history() const { return window_frames_.empty() ? 0 : window_frames_.front(); }
+
+ private:
+  DepthNet depth_;
+  PoseNet pose_;
+  int64_t context_;
+  DepthState depth_state_;  // one row per open window, oldest first
+  PoseState pose_state_;
+  std::vector<int64_t> window_frames_;  // frames each open window has seen
 };
 
 }  // namespace rdvo::model
