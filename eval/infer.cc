@@ -245,13 +245,23 @@ torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width) {
   return torch::from_blob(f.data, {height, width, 3}, torch::kFloat32).permute({2, 0, 1}).unsqueeze(0).clone();
 }
 
-StreamingInference::StreamingInference(model::DepthNet depth, model::PoseNet pose, const model::ModelConfig& config,
-                                       int reset_every, std::optional<Eigen::Matrix3d> K_net, int context)
-    : config_(config), runner_(std::move(depth), std::move(pose), context), reset_every_(reset_every) {
+namespace {
+// `context` once checked against reset_every: called in the member initialisers, so that a bad value is
+// this std::invalid_argument rather than whatever the runner would make of it.
+int CheckedContext(int context, int reset_every) {
   if (reset_every < 0) throw std::invalid_argument("reset_every must be >= 0");
   if (context < 0 || context == 1)
     throw std::invalid_argument("context must be 0 (unbounded) or >= 2 (one frame has no previous view for a pose)");
   if (context > 0 && reset_every > 0) throw std::invalid_argument("give either a context or reset_every, not both");
+  return context;
+}
+}  // namespace
+
+StreamingInference::StreamingInference(model::DepthNet depth, model::PoseNet pose, const model::ModelConfig& config,
+                                       int reset_every, std::optional<Eigen::Matrix3d> K_net, int context)
+    : config_(config),
+      runner_(std::move(depth), std::move(pose), CheckedContext(context, reset_every)),
+      reset_every_(reset_every) {
   if (K_net) {
     K_tensor_ = torch::empty({1, 3, 3}, torch::kFloat32);
     for (int r = 0; r < 3; ++r)

@@ -189,6 +189,7 @@ TEST_F(InferTest, ContextGivesEveryFrameTheLastOfAFreshWindow) {
   }
   // A one-frame context has no pose, and a context does not combine with --reset-every.
   EXPECT_THROW(StreamingInference(m.depth, m.pose, m.config, 0, std::nullopt, 1), std::invalid_argument);
+  EXPECT_THROW(StreamingInference(m.depth, m.pose, m.config, 0, std::nullopt, -2), std::invalid_argument);
   EXPECT_THROW(StreamingInference(m.depth, m.pose, m.config, 10, std::nullopt, 3), std::invalid_argument);
   InferOptions o;
   o.checkpoint = "c";
