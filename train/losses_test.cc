@@ -201,8 +201,11 @@ TEST_F(LossesTest, ComputeLossesCombinesTermsWithWeights) {
   so.width = 104;
   so.frames = 3;
   const auto win = testing::RenderSceneWindow(so, 3);
+  ASSERT_TRUE((win.depth > 0).all().item<bool>());
   const auto images = win.images.unsqueeze(0);
-  const auto xi = (1.0 / win.depth).unsqueeze(0);
+  // 20 % too little inverse depth everywhere: every term, the GT ones included, is non-zero.
+  const auto inv_gt = (1.0 / win.depth).unsqueeze(0);
+  const auto xi = 0.8 * inv_gt;
   const auto P_fw = win.P_rel.unsqueeze(0);
   // bw: reversed frames; P_bw[s] = T_{(N-s)}_{(N-1-s)} = inverse of fw P_rel[N-s].
   std::vector<torch::Tensor> bw = {torch::eye(4)};
@@ -211,25 +214,52 @@ TEST_F(LossesTest, ComputeLossesCombinesTermsWithWeights) {
   const auto K = win.K.unsqueeze(0);
   LossOptions opt;
   opt.supervised = true;
+  // Every weight differs from its default and from the others, so a swapped or ignored weight shows.
+  opt.weights.reprojection = 1.3;
+  opt.weights.mask_reg = 0.07;
+  opt.weights.fb_consistency = 0.11;
   opt.weights.grad_similarity = 2.0;
   opt.weights.depth_l1 = 3.0;
   const auto L = ComputeLosses(images, xi, P_fw, xi.flip({1}), P_bw, K, win.depth.unsqueeze(0), opt);
-  EXPECT_NEAR(L.terms.at("depth_l1").item<double>(), 0.0, 1e-6);
-  EXPECT_NEAR(L.terms.at("grad_similarity").item<double>(), 0.0, 1e-6);
-  EXPECT_LT(L.terms.at("fb_consistency").item<double>(), 0.05);
+  // Independent values of the GT terms: |xi - 1/Z| = 0.2/Z on every pixel (fw and bw see the same
+  // pixels), and every difference of xi is 0.8 times that of 1/Z: 0.2 * mean |Delta_h (1/Z)| over the
+  // spacings {1, 2, 4, 8} and both axes.
+  EXPECT_NEAR(L.terms.at("depth_l1").item<double>(), (0.2 * inv_gt).mean().item<double>(), 1e-6);
+  double gs = 0;
+  for (int h : {1, 2, 4, 8})
+    for (int64_t axis : {3, 4}) {
+      const int64_t len = inv_gt.size(axis) - h;
+      gs += (inv_gt.narrow(axis, h, len) - inv_gt.narrow(axis, 0, len)).abs().mean().item<double>();
+    }
+  gs *= 0.2 / 8.0;
+  EXPECT_NEAR(L.terms.at("grad_similarity").item<double>(), gs, 1e-6);
+  EXPECT_GT(L.terms.at("grad_similarity").item<double>(), 1e-4);
+  EXPECT_GT(L.terms.at("mask_reg").item<double>(), 1e-3);
+  EXPECT_GT(L.terms.at("fb_consistency").item<double>(), 1e-3);
   EXPECT_EQ(L.terms.count("smoothness"), 0u);
-  const double expect = L.terms.at("reprojection").item<double>() + 0.05 * L.terms.at("mask_reg").item<double>() +
-                        0.05 * L.terms.at("fb_consistency").item<double>();
-  EXPECT_NEAR(L.total.item<double>(), expect, 1e-6);
+  const double expect = 1.3 * L.terms.at("reprojection").item<double>() + 0.07 * L.terms.at("mask_reg").item<double>() +
+                        0.11 * L.terms.at("fb_consistency").item<double>() +
+                        3.0 * L.terms.at("depth_l1").item<double>() + 2.0 * L.terms.at("grad_similarity").item<double>();
+  EXPECT_NEAR(L.total.item<double>(), expect, 1e-7);  // float32 terms
+  // The exact inverse depth: both GT terms vanish, the flow consistency nearly so.
+  const auto E = ComputeLosses(images, inv_gt, P_fw, inv_gt.flip({1}), P_bw, K, win.depth.unsqueeze(0), opt);
+  EXPECT_NEAR(E.terms.at("depth_l1").item<double>(), 0.0, 1e-6);
+  EXPECT_NEAR(E.terms.at("grad_similarity").item<double>(), 0.0, 1e-6);
+  EXPECT_LT(E.terms.at("fb_consistency").item<double>(), 0.05);
   // Unsupervised: smoothness instead of the GT terms.
   opt.supervised = false;
-  const auto U = ComputeLosses(images, xi, P_fw, xi.flip({1}), P_bw, K, {}, opt);
+  opt.weights.smoothness = 0.6;
+  const auto U = ComputeLosses(images, inv_gt, P_fw, inv_gt.flip({1}), P_bw, K, {}, opt);
   EXPECT_EQ(U.terms.count("depth_l1"), 0u);
-  EXPECT_GT(U.terms.at("smoothness").item<double>(), 0.0);
+  EXPECT_GT(U.terms.at("smoothness").item<double>(), 1e-4);
+  EXPECT_NEAR(U.total.item<double>(),
+              1.3 * U.terms.at("reprojection").item<double>() + 0.07 * U.terms.at("mask_reg").item<double>() +
+                  0.11 * U.terms.at("fb_consistency").item<double>() + 0.6 * U.terms.at("smoothness").item<double>(),
+              1e-7);
   // fb consistency detects a wrong bw pose.
   auto Pb_bad = P_bw.clone();
   Pb_bad.index_put_({0, torch::indexing::Slice(1), 2, 3}, 0.0);
-  const auto B = ComputeLosses(images, xi, P_fw, xi.flip({1}), Pb_bad, K, {}, opt);
+  const auto B = ComputeLosses(images, inv_gt, P_fw, inv_gt.flip({1}), Pb_bad, K, {}, opt);
   EXPECT_GT(B.terms.at("fb_consistency").item<double>(), 5 * U.terms.at("fb_consistency").item<double>() + 0.05);
 }
 
