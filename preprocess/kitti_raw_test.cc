@@ -1,5 +1,6 @@
 // KITTI raw on ../shared/data/kitti_raw_tiny: OXTS poses vs integrated speed, npz depth, LiDAR
-// projection through the drive's real calibration chain, a --seq-len 5 shard, and parser errors.
+// projection through the drive's real calibration chain, a --seq-len 5 shard (keyframes against the OXTS
+// positions by hand, depth against a gather-style resize), and parser errors.
 #include "preprocess/kitti_raw.h"
 
 #include <gtest/gtest.h>
@@ -31,6 +32,57 @@ std::string ErrorOf(const std::function<void()>& f) {
     return e.what();
   }
   return "";
+}
+
+// IMU positions of the 7 frames straight from the OXTS lat/lon/alt, by the KITTI devkit's Mercator
+// formula (convertOxtsToPose.m: scale = cos(lat0), earth radius 6378137 m), and the keyframe rule applied
+// to them by hand. rdvo's chain adds the IMU-to-camera lever arm, which changes a frame-to-frame step
+// by millimetres on this straight drive.
+std::vector<Eigen::Vector3d> MercatorImuPositions(const fs::path& drive) {
+  constexpr double kEarthRadius = 6378137.0, kDeg = M_PI / 180.0;
+  std::vector<Eigen::Vector3d> p;
+  double scale = 0;
+  for (int i = 0; i < 7; ++i) {
+    char name[64];
+    std::snprintf(name, sizeof(name), "oxts/data/%010d.txt", i);
+    std::ifstream in(drive / name);
+    double lat = 0, lon = 0, alt = 0;
+    in >> lat >> lon >> alt;
+    if (i == 0) scale = std::cos(lat * kDeg);
+    p.emplace_back(scale * kEarthRadius * lon * kDeg, scale * kEarthRadius * std::log(std::tan((90.0 + lat) * kDeg / 2)),
+                   alt);
+  }
+  return p;
+}
+
+std::vector<int64_t> KeptByHand(const std::vector<Eigen::Vector3d>& c, double min_baseline) {
+  std::vector<int64_t> kept = {0};
+  for (size_t j = 1; j < c.size(); ++j)
+    if ((c[j] - c[kept.back()]).norm() >= min_baseline) kept.push_back(static_cast<int64_t>(j));
+  return kept;
+}
+
+// Sparse resize written as a gather, unlike the scatter under test: output pixel (i, j) takes the
+// nearest of the source samples whose pixel centres map into it. Source row r maps to output row i when
+// i - 1/2 <= (r + 1/2) h / H - 1/2 < i + 1/2, i.e. 2 H i <= (2r + 1) h < 2 H (i + 1), in integers.
+cv::Mat GatherSparseDepth(const cv::Mat& z, int w, int h) {
+  auto first = [](int i, int out, int in) {  // smallest r with (2r + 1) out >= 2 in i
+    int r = 0;
+    while ((2 * r + 1) * out < 2 * in * i) ++r;
+    return r;
+  };
+  cv::Mat out(h, w, CV_32F, cv::Scalar(0));
+  for (int i = 0; i < h; ++i)
+    for (int j = 0; j < w; ++j) {
+      float best = 0;
+      for (int r = first(i, h, z.rows); r < z.rows && (2 * r + 1) * h < 2 * z.rows * (i + 1); ++r)
+        for (int c = first(j, w, z.cols); c < z.cols && (2 * c + 1) * w < 2 * z.cols * (j + 1); ++c) {
+          const float v = z.at<float>(r, c);
+          if (v > 0 && (best == 0 || v < best)) best = v;
+        }
+      out.at<float>(i, j) = best;
+    }
+  return out;
 }
 
 TEST(KittiRaw, OxtsPathLengthMatchesIntegratedSpeed) {
@@ -156,19 +208,29 @@ TEST(KittiRaw, SeqLen5ShardFromTheSevenFrames) {
   ASSERT_EQ(reader.drives().size(), 2u);
   for (size_t d = 0; d < 2; ++d) {
     const DriveMeta& m = reader.drives()[d];
-    // Independent 0.3 m rule over the stored poses of all 7 frames: the car moves > 0.3 m per frame.
-    EXPECT_EQ(m.num_frames(), 7);
-    EXPECT_EQ(m.windows.size(), 3u);  // 7 - 5 + 1
-    EXPECT_EQ(m.windows[2], (std::vector<int32_t>{2, 3, 4, 5, 6}));
+    // The 0.3 m rule by hand on the OXTS positions; the stored frame-to-frame steps agree to 1 cm.
+    const auto imu = MercatorImuPositions(data / kDrive);
+    const std::vector<int64_t> expect_kept = KeptByHand(imu, 0.3);
+    EXPECT_EQ(m.source_index, expect_kept);
+    for (size_t f = 1; f < m.source_index.size(); ++f) {
+      const double step = (m.T_world_cam[f].block<3, 1>(0, 3) - m.T_world_cam[f - 1].block<3, 1>(0, 3)).norm();
+      EXPECT_NEAR(step, (imu[m.source_index[f]] - imu[m.source_index[f - 1]]).norm(), 0.01) << f;
+    }
+    const int64_t n = static_cast<int64_t>(expect_kept.size());
+    ASSERT_GE(n, 5);
+    ASSERT_EQ(static_cast<int64_t>(m.windows.size()), n - 5 + 1);
+    EXPECT_EQ(m.windows.back(), (std::vector<int32_t>{int32_t(n - 5), int32_t(n - 4), int32_t(n - 3),
+                                                      int32_t(n - 2), int32_t(n - 1)}));
     EXPECT_TRUE(m.has_depth);
     const cv::Mat depth = reader.ReadDepth(d, 0);
     const double coverage = cv::countNonZero(depth > 0) / static_cast<double>(depth.total());
     EXPECT_GT(coverage, 0.02);
     EXPECT_LT(coverage, 0.3);
-    // Depth equals the sparse resize of the npz, quantised to 1/256 m.
     const std::string cam = d == 0 ? "image_02" : "image_03";
-    const cv::Mat expect = ResizeSparseDepth(
+    // Depth equals the gather-style resize of the npz, quantised to 1/256 m.
+    const cv::Mat expect = GatherSparseDepth(
         ReadNpzArray((data / kDrive / "proj_depth/velodyne" / cam / "0000000000.npz").string(), "velodyne_depth"), 416, 128);
+    EXPECT_EQ(cv::countNonZero(depth > 0), cv::countNonZero(expect > 0));
     EXPECT_LE(cv::norm(depth, expect, cv::NORM_INF), 0.5 / 256 + 1e-6);
   }
   EXPECT_EQ(reader.drives()[1].name, "2011_09_26_drive_0023_sync/image_03");
@@ -177,6 +239,20 @@ TEST(KittiRaw, SeqLen5ShardFromTheSevenFrames) {
   const Eigen::Vector3d dr = reader.drives()[1].T_world_cam[4].block<3, 1>(0, 3);
   EXPECT_NEAR((dl - dr).norm(), 0.532, 0.005);
   EXPECT_EQ(r.manifest.total_windows(), 6);
+  // The car moves 0.9-1.0 m per frame, so 0.3 m keeps every frame; a 1.5 m baseline keeps every other
+  // one (the nearest decision is 1.5 m against ~1.0 m or ~1.9 m).
+  const std::vector<int64_t> kept_15 = KeptByHand(MercatorImuPositions(data / kDrive), 1.5);
+  ASSERT_EQ(kept_15, (std::vector<int64_t>{0, 2, 4, 6}));  // the data, not rdvo
+  o.out_dir = (tmp / "out_15").string();
+  o.raw_cameras = {2};
+  o.seq_len = 3;
+  o.min_baseline = 1.5;
+  const PreprocessResult r15 = RunPreprocess(o);
+  ASSERT_EQ(r15.manifest.shards.size(), 1u);
+  ShardReader reader15(r15.manifest.shards[0].path);
+  ASSERT_EQ(reader15.drives().size(), 1u);
+  EXPECT_EQ(reader15.drives()[0].source_index, kept_15);
+  EXPECT_EQ(reader15.drives()[0].windows.size(), 2u);
 }
 
 TEST(KittiRaw, MalformedInputsNameFileAndLine) {

@@ -1,5 +1,6 @@
 // End-to-end preprocessing of ../shared/data/kitti_odom_seq with the folder and odometry readers:
-// the 0.3 m keyframe rule against an independent computation, windows, stored pixels, K scaling,
+// the 0.3 m keyframe rule against an independent computation, the flow rule on a texture sliding by
+// known pixel offsets, windows, stored pixels, K scaling,
 // task splits, reruns and input errors.
 #include "preprocess/preprocess.h"
 
@@ -169,6 +170,27 @@ TEST(Preprocess, TaskSplitIsByteIdenticalToOneJobAndRerunSkips) {
   EXPECT_EQ(again.manifest.shards[1].checksum, one.manifest.shards[1].checksum);
 }
 
+// A smooth random texture seen through a 416 x 128 window that slides by a known number of pixels:
+// frame i is the crop starting at column offsets[i], so the image motion between frames a and b is
+// |offsets[b] - offsets[a]| pixels, at the output resolution (nothing is resized).
+cv::Mat SlidingTexture(int max_offset) {
+  cv::Mat noise(128, 416 + max_offset, CV_8UC3), smooth;
+  cv::RNG rng(7);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 256);
+  cv::GaussianBlur(noise, smooth, cv::Size(0, 0), 2.0);
+  cv::normalize(smooth, smooth, 0, 255, cv::NORM_MINMAX);
+  return smooth;
+}
+
+TEST(Preprocess, MedianSparseFlowOfAKnownShift) {
+  const cv::Mat texture = SlidingTexture(8);
+  cv::Mat a, b;
+  cv::cvtColor(texture(cv::Rect(0, 0, 416, 128)), a, cv::COLOR_BGR2GRAY);
+  cv::cvtColor(texture(cv::Rect(5, 0, 416, 128)), b, cv::COLOR_BGR2GRAY);
+  EXPECT_NEAR(MedianSparseFlow(a, b), 5.0, 0.1);
+  EXPECT_NEAR(MedianSparseFlow(a, a), 0.0, 1e-6);
+}
+
 TEST(Preprocess, RefusesBaselineWithoutPosesAndOffersFlowRule) {
   RDVO_REQUIRE_SHARED_DATA(data);
   testing::TempDir tmp("noposes");
@@ -181,16 +203,34 @@ TEST(Preprocess, RefusesBaselineWithoutPosesAndOffersFlowRule) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("--min-baseline needs camera poses"), std::string::npos) << e.what();
   }
-  o.min_baseline_explicit = false;
-  o.min_flow_px = 6;
+  // The flow rule on frames with known motion: cumulative offsets in pixels, threshold 5 px measured
+  // from the last kept frame. Kept by hand: 0; 3 (7 px); 6 (15 - 7 = 8 px); 10 (25 - 15 = 10 px). The
+  // nearest misses are 4 px (frames 2 and 5) and 3 px (frame 9), the nearest hit 7 px.
+  const std::vector<int> offsets = {0, 2, 4, 7, 8, 9, 15, 16, 17, 18, 25, 26};
+  const cv::Mat texture = SlidingTexture(offsets.back());
+  const fs::path seq = tmp / "sliding";
+  fs::create_directories(seq / "image_l");
+  for (size_t i = 0; i < offsets.size(); ++i) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06d.png", static_cast<int>(i));
+    ASSERT_TRUE(cv::imwrite((seq / "image_l" / name).string(), texture(cv::Rect(offsets[i], 0, 416, 128))));
+  }
+  std::ofstream(seq / "calib.txt") << "200 0 207.5 0 0 200 63.5 0 0 0 1 0\n";
+  o = FolderOptions(seq, tmp / "out_flow");
+  o.folder.poses.clear();
+  o.min_flow_px = 5;
   o.seq_len = 3;
   const PreprocessResult r = RunPreprocess(o);
   ShardReader reader(r.manifest.shards[0].path);
   const DriveMeta& m = reader.drives()[0];
   EXPECT_FALSE(m.has_poses);
-  EXPECT_GT(m.num_frames(), 3);
-  EXPECT_LT(m.num_frames(), 51);  // 6 px median flow at 416 px width drops some of the 51 frames
+  EXPECT_EQ(std::vector<int64_t>(m.source_index.begin(), m.source_index.end()), (std::vector<int64_t>{0, 3, 6, 10}));
+  EXPECT_EQ(m.windows.size(), 2u);
   EXPECT_TRUE(std::isnan(m.T_world_cam[0](0, 0)));
+  // The stored frame is the source crop (RGB order), untouched by a resize.
+  cv::Mat rgb;
+  cv::cvtColor(texture(cv::Rect(offsets[6], 0, 416, 128)), rgb, cv::COLOR_BGR2RGB);
+  EXPECT_EQ(cv::norm(reader.ReadImage(0, 2), rgb, cv::NORM_INF), 0);
 }
 
 TEST(Preprocess, BadInputsGiveOneClearError) {
