@@ -82,21 +82,8 @@ TEST_F(CameraTest, ProjectingWithResizedKEqualsResizedPixels) {
   EXPECT_LT(MaxAbs(px_crop.select(1, 1) - (px.select(1, 1) - 3.0)), 1e-9);
 }
 
-TEST_F(CameraTest, PixelCentreRuleMatchesAnAreaConsistentResize) {
-  // An image whose intensity is its own column index u, resized with a pixel-centre-aligned bilinear
-  // resize (align_corners = false, as cv::resize INTER_LINEAR): the value at new column u' is the old
-  // coordinate of that pixel, which must be (u' + 0.5) / s - 0.5, the inverse of the camera.h rule.
-  const int64_t W = 16, H = 4, W2 = 8;
-  const torch::Tensor img = torch::arange(W, kF64).view({1, 1, 1, W}).expand({1, 1, H, W}).contiguous();
-  namespace F = torch::nn::functional;
-  const torch::Tensor small = F::interpolate(img, F::InterpolateFuncOptions()
-                                                      .size(std::vector<int64_t>{H, W2})
-                                                      .mode(torch::kBilinear)
-                                                      .align_corners(false));
-  const double s = static_cast<double>(W2) / W;
-  for (int64_t u2 = 0; u2 < W2; ++u2)
-    EXPECT_NEAR(small[0][0][1][u2].item<double>(), (u2 + 0.5) / s - 0.5, 1e-12) << "u' = " << u2;
-}
+// That the pixel-centre rule is the one rdvo's own image resize follows is checked where the resize
+// lives: preprocess_test.cc, ResizedIntrinsicsFollowTheImageResize.
 
 TEST_F(CameraTest, InvertK) {
   torch::Tensor K = MakeK(kIntr, kF64).unsqueeze(0).repeat({2, 1, 1});

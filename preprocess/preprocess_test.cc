@@ -9,10 +9,12 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 
+#include "geometry/camera.h"
 #include "preprocess/keyframes.h"
 #include "tests/test_util.h"
 
@@ -180,6 +182,36 @@ cv::Mat SlidingTexture(int max_offset) {
   cv::GaussianBlur(noise, smooth, cv::Size(0, 0), 2.0);
   cv::normalize(smooth, smooth, 0, 255, cv::NORM_MINMAX);
   return smooth;
+}
+
+// The intrinsics rule of geometry/camera.h (u' = (u + 1/2) s - 1/2) is the one the image resize of
+// preprocessing follows: a smooth blob drawn where a 3D point projects at 1242 x 375 has, after
+// ResizeImage to 416 x 128, its centroid where the resized K projects the point. The rule without the
+// half-pixel terms (u' = u s) would be off by (1 - s) / 2 = 0.33 px.
+TEST(Preprocess, ResizedIntrinsicsFollowTheImageResize) {
+  const geometry::PinholeIntrinsics intr{721.5, 721.5, 609.6, 172.9};
+  const geometry::PinholeIntrinsics small = intr.Resized(1242, 375, 416, 128);
+  for (const Eigen::Vector3d& X : {Eigen::Vector3d(-1.3, 0.4, 9.0), Eigen::Vector3d(4.1, -0.7, 23.0)}) {
+    const double u = intr.fx * X.x() / X.z() + intr.cx, v = intr.fy * X.y() / X.z() + intr.cy;
+    cv::Mat blob(375, 1242, CV_32FC3);
+    for (int r = 0; r < blob.rows; ++r)
+      for (int c = 0; c < blob.cols; ++c) {
+        const float g = static_cast<float>(std::exp(-((c - u) * (c - u) + (r - v) * (r - v)) / (2 * 9.0 * 9.0)));
+        blob.at<cv::Vec3f>(r, c) = cv::Vec3f(g, g, g);
+      }
+    const cv::Mat resized = ResizeImage(blob, 416, 128);
+    ASSERT_EQ(resized.size(), cv::Size(416, 128));
+    double mass = 0, mu = 0, mv = 0;
+    for (int r = 0; r < resized.rows; ++r)
+      for (int c = 0; c < resized.cols; ++c) {
+        const double g = resized.at<cv::Vec3f>(r, c)[0];
+        mass += g;
+        mu += g * c;
+        mv += g * r;
+      }
+    EXPECT_NEAR(mu / mass, small.fx * X.x() / X.z() + small.cx, 0.02);
+    EXPECT_NEAR(mv / mass, small.fy * X.y() / X.z() + small.cy, 0.02);
+  }
 }
 
 TEST(Preprocess, MedianSparseFlowOfAKnownShift) {
