@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <torch/torch.h>
 
+#include <chrono>
 #include <cmath>
 #include <fstream>
 #include <random>
@@ -226,9 +227,16 @@ TEST_F(InferTest, RunInferenceWritesDepthAndTrajectories) {
   o.out = (tmp / "out").string();
   o.calib = (tmp / "calib.txt").string();
   o.write_npy = true;
+  const auto wall_start = std::chrono::steady_clock::now();
   const InferSummary s = RunInference(o);
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   ASSERT_EQ(s.frames, 12);
-  EXPECT_GT(s.frames_per_second, 0);
+  // fps counts the network steps only: a part of this call's wall time, and 12 frames over it.
+  EXPECT_GT(s.seconds, 0.0);
+  EXPECT_LE(s.seconds, wall);
+  EXPECT_DOUBLE_EQ(s.frames_per_second, 12 / s.seconds);
+  EXPECT_DOUBLE_EQ(nlohmann::json::parse(std::ifstream(tmp / "out" / "infer.json")).at("frames_per_second").get<double>(),
+                   s.frames_per_second);
   for (const auto& name : s.names) {
     const cv::Mat png = ReadDepthFile((tmp / "out" / "depth" / (name + ".png")).string());
     const cv::Mat npy = ReadNpyImage((tmp / "out" / "npy" / (name + ".npy")).string());

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "model/checkpoint.h"
+#include "model/sequence.h"
 #include "tests/test_util.h"
 #include "train/checkpoint_dir.h"
 #include "train/test_scene.h"
@@ -189,10 +190,29 @@ TEST_F(TrainerTest, ValidationMetricsEveryKSteps) {
       ASSERT_TRUE(j["val"].contains(key)) << key << " missing in " << line;
       EXPECT_TRUE(std::isfinite(j["val"][key].get<double>())) << line;
     }
-    EXPECT_GT(j["val"]["depth_l1"].get<double>(), 0.0);
     last = j["val"];
   }
   EXPECT_EQ(val_steps, (std::vector<int64_t>{2, 4}));
+  // The logged depth_l1 by hand: per held-out window, the mean |xi - 1/Z| over the GT pixels of the
+  // final nets in eval mode, averaged over windows. The same number on the training windows differs.
+  auto by_hand = [&](const WindowSource& source) {
+    torch::NoGradGuard no_grad;
+    t.depth()->eval();
+    t.pose()->eval();
+    double sum = 0;
+    for (int64_t i = 0; i < source.size(); ++i) {
+      const TrainBatch b = MakeBatch({source.Get(i)});
+      const auto xi = model::RunSequence(t.depth(), t.pose(), b.images).inv_depth;
+      const auto valid = b.depth > 0;
+      sum += (xi - 1.0 / b.depth.clamp_min(1e-6)).abs().masked_select(valid).mean().item<double>();
+    }
+    t.depth()->train();
+    t.pose()->train();
+    return sum / static_cast<double>(source.size());
+  };
+  const double val_l1 = by_hand(*val);
+  EXPECT_NEAR(last["depth_l1"].get<double>(), val_l1, 1e-5 * val_l1);
+  EXPECT_GT(std::abs(by_hand(*data) - val_l1), 20 * 1e-5 * val_l1);  // 0.1 % apart, 20x the tolerance
   // The held-out numbers are those of the held-out windows, not of the training ones.
   const auto on_val = Evaluate(t.depth(), t.pose(), *val, t.options().loss, Tiny().rotation);
   EXPECT_NEAR(last["depth_l1"].get<double>(), on_val.at("depth_l1"), 1e-9);
