@@ -89,8 +89,20 @@ function(rdvo_torch_target tgt)
 endfunction()
 
 # Test timeouts are scaled by RDVO_TEST_TIMEOUT_SCALE (scripts/sanitize.sh sets 4: ASan + UBSan at -O1
-# run the slow tests 3-4x longer). rdvo_scaled_timeout(<var> <seconds>) sets <var> to the scaled value.
-set(RDVO_TEST_TIMEOUT_SCALE 1 CACHE STRING "Factor applied to every test's TIMEOUT")
+# run the slow tests 3-4x longer; a loaded machine may want 2-3). rdvo_scaled_timeout(<var> <seconds>)
+# sets <var> to the scaled value. One knob: the value chosen at configure time (default: the environment
+# variable of that name, else 1) also reaches every test's environment, where the waits inside the
+# tests (tests/test_util.h TimeoutScale, cluster/slurm_test.sh) read it.
+if(DEFINED ENV{RDVO_TEST_TIMEOUT_SCALE})
+  set(rdvo_default_timeout_scale $ENV{RDVO_TEST_TIMEOUT_SCALE})
+else()
+  set(rdvo_default_timeout_scale 1)
+endif()
+set(RDVO_TEST_TIMEOUT_SCALE ${rdvo_default_timeout_scale} CACHE STRING "Factor applied to every test's TIMEOUT (integer)")
+if(NOT RDVO_TEST_TIMEOUT_SCALE MATCHES "^[1-9][0-9]*$")
+  message(FATAL_ERROR "RDVO_TEST_TIMEOUT_SCALE must be a positive integer, got '${RDVO_TEST_TIMEOUT_SCALE}'")
+endif()
+set(RDVO_TEST_SCALE_ENV "RDVO_TEST_TIMEOUT_SCALE=${RDVO_TEST_TIMEOUT_SCALE}")
 function(rdvo_scaled_timeout var seconds)
   math(EXPR scaled "${seconds} * ${RDVO_TEST_TIMEOUT_SCALE}")
   set(${var} ${scaled} PARENT_SCOPE)
@@ -119,7 +131,7 @@ function(rdvo_add_test name)
   rdvo_scaled_timeout(A_TIMEOUT ${A_TIMEOUT})
   add_test(NAME ${name} COMMAND ${name})
   set_tests_properties(${name} PROPERTIES TIMEOUT ${A_TIMEOUT} SKIP_RETURN_CODE 77
-    ENVIRONMENT "RDVO_SOURCE_DIR=${CMAKE_SOURCE_DIR};RDVO_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1")
+    ENVIRONMENT "RDVO_SOURCE_DIR=${CMAKE_SOURCE_DIR};RDVO_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;${RDVO_TEST_SCALE_ENV}")
   if(A_LABELS)
     set_tests_properties(${name} PROPERTIES LABELS "${A_LABELS}")
   endif()

@@ -3,9 +3,14 @@
 #  1. rdvo synth → preprocess.sbatch as a 2-task job array + the merge step (afterok) → manifest.json;
 #  2. train.sbatch with 2 ranks → checkpoint; then a preemption: SIGTERM to the batch shell makes the
 #     ranks checkpoint and the job requeue itself, and the requeued run resumes to the final step.
-# Usage: cluster/slurm_test.sh RDVO_BIN      (exit 77 = skipped: Slurm not installed)
+# Usage: cluster/slurm_test.sh RDVO_BIN [BUDGET_S]   (exit 77 = skipped: Slurm not installed)
+# Every wait shares one deadline, BUDGET_S seconds from the start (default 600 times
+# RDVO_TEST_TIMEOUT_SCALE); ctest's TIMEOUT for this script is the budget plus the time the cleanup needs.
+# A normal run takes about a minute.
 set -euo pipefail
-RDVO_BIN=$(readlink -f "${1:?usage: slurm_test.sh RDVO_BIN}")
+RDVO_BIN=$(readlink -f "${1:?usage: slurm_test.sh RDVO_BIN [BUDGET_S]}")
+budget=${2:-$((600 * ${RDVO_TEST_TIMEOUT_SCALE:-1}))}
+deadline=$((SECONDS + budget))
 here=$(cd "$(dirname "$0")" && pwd)
 for b in slurmctld slurmd munged sbatch; do
   command -v "$b" >/dev/null || { echo "SKIP: $b not installed (apt-get install slurm-wlm munge)"; exit 77; }
@@ -17,11 +22,14 @@ eval "$(bash "$here/slurm_local.sh" start "$work/slurm" | grep '^SLURM_CONF=')"
 export SLURM_CONF OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 RDVO_BIN
 cd "$work"
 
-wait_job() {  # wait_job ID TIMEOUT_S: until the job has left the queue; fails on timeout
-  local id=$1 limit=$2 t=0
-  while squeue -h -j "$id" 2>/dev/null | grep -q .; do
-    sleep 2; t=$((t + 2))
-    if [ $t -ge "$limit" ]; then echo "FAIL: job $id still queued/running after ${limit}s"; squeue; exit 1; fi
+# Fails (exit 1) once the shared deadline has passed, saying what it was waiting for.
+check_deadline() {  # check_deadline WHAT
+  if [ "$SECONDS" -ge "$deadline" ]; then echo "FAIL: $1 after ${budget}s (the test's budget)"; squeue || true; exit 1; fi
+}
+wait_job() {  # wait_job ID: until the job has left the queue
+  while squeue -h -j "$1" 2>/dev/null | grep -q .; do
+    check_deadline "job $1 still queued/running"
+    sleep 1
   done
 }
 
@@ -31,8 +39,8 @@ export RDVO_OUT=$work/shards
 export RDVO_PREPROCESS_ARGS="--kitti-odom $work/synth --sequences 00,01 --height 32 --width 104 --seq-len 5 --shard-size-mb 0.5"
 read -r array_id merge_id < <(bash "$here/slurm/submit_preprocess.sh" 2 --chdir "$work")
 echo "preprocess array $array_id, merge $merge_id"
-wait_job "$array_id" 300
-wait_job "$merge_id" 120
+wait_job "$array_id"
+wait_job "$merge_id"
 cat rdvo-preprocess-*.out || true
 [ -f "$work/shards/manifest.json" ] || { echo "FAIL: no manifest.json after the merge step"; exit 1; }
 n_shards=$(grep -c '"path"' "$work/shards/manifest.json" || true)
@@ -43,12 +51,13 @@ export RDVO_DATA=$work/shards RDVO_OUT=$work/run
 export RDVO_TRAIN_ARGS="--config tiny --mode supervised --max-steps 400 --epochs 1000 --ckpt-every 5"
 train_id=$(sbatch --parsable --chdir "$work" "$here/slurm/train.sbatch")
 # Preempt once the first periodic checkpoint exists (well before step 400).
-t=0
 until [ -f "$work/run/latest" ]; do
-  sleep 1; t=$((t + 1)); [ $t -lt 240 ] || { echo "FAIL: no checkpoint within 240s"; cat rdvo-train-*.out; exit 1; }
+  if [ "$SECONDS" -ge "$deadline" ]; then cat rdvo-train-*.out || true; fi
+  check_deadline "no checkpoint of job $train_id"
+  sleep 1
 done
 scancel --batch --signal=TERM "$train_id"
-wait_job "$train_id" 900
+wait_job "$train_id"
 cat rdvo-train-*.out
 grep -q "preempted; checkpoint written, requeueing" rdvo-train-*.out || { echo "FAIL: the job did not requeue on SIGTERM"; exit 1; }
 ckpt=$work/run/$(cat "$work/run/latest")

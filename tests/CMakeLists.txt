@@ -2,9 +2,12 @@
 rdvo_add_test(cli_test SOURCES cli_test.cc LIBS rdvo_common)
 rdvo_add_test(skip_report_test SOURCES skip_report_test.cc LIBS rdvo_common TIMEOUT 60)
 
-# Real single-node Slurm running both sbatch files (cluster/slurm_test.sh; exit 77 = Slurm absent).
-add_test(NAME cluster_slurm COMMAND bash ${CMAKE_SOURCE_DIR}/cluster/slurm_test.sh $<TARGET_FILE:rdvo>)
-set_tests_properties(cluster_slurm PROPERTIES LABELS cluster TIMEOUT 1500 SKIP_RETURN_CODE 77)
+# Real single-node Slurm running both sbatch files (cluster/slurm_test.sh; exit 77 = Slurm absent). All
+# its waits share one budget (about a minute is normal); the timeout adds the cleanup's 2 minutes.
+rdvo_scaled_timeout(slurm_budget 600)
+math(EXPR slurm_timeout "${slurm_budget} + 120")
+add_test(NAME cluster_slurm COMMAND bash ${CMAKE_SOURCE_DIR}/cluster/slurm_test.sh $<TARGET_FILE:rdvo> ${slurm_budget})
+set_tests_properties(cluster_slurm PROPERTIES LABELS cluster TIMEOUT ${slurm_timeout} SKIP_RETURN_CODE 77)
 
 # Fault tests (label `fault`, tests/fault_test.cc): the rdvo binary under mpirun -np 2, killed at exact
 # points by the test hooks of common/fault_hooks.h. One ctest entry per case (each < 60 s here).
@@ -20,7 +23,7 @@ if(TARGET rdvo_train_testing)
     add_test(NAME fault_${case} COMMAND fault_test --gtest_filter=FaultTest.${case})
     rdvo_scaled_timeout(fault_timeout 180)
     set_tests_properties(fault_${case} PROPERTIES LABELS fault TIMEOUT ${fault_timeout} RUN_SERIAL ON SKIP_RETURN_CODE 77
-      ENVIRONMENT "RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
+      ENVIRONMENT "RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;${RDVO_TEST_SCALE_ENV}")
   endforeach()
   # NaN/Inf in one rank's loss or input (RDVO_TEST_NAN_AT_STEP): in-process trainer under mpirun -np 2.
   rdvo_add_mpi_test(fault_nan_mpi_test SOURCES fault_nan_mpi_test.cc LIBS rdvo_train rdvo_train_testing TIMEOUT 180)
