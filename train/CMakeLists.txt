@@ -73,6 +73,9 @@ if(RDVO_TRAIN_FULL)
     LABELS train TIMEOUT 120)
   rdvo_add_test(train_train_options_test SOURCES train_options_test.cc TORCH LIBS rdvo_train
     LABELS train TIMEOUT 60)
+  rdvo_add_test(train_shard_source_test SOURCES shard_source_test.cc TORCH LIBS rdvo_train
+    LABELS train TIMEOUT 60)
+  rdvo_add_test(train_inspect_test SOURCES inspect_test.cc TORCH LIBS rdvo_train LABELS train TIMEOUT 120)
   rdvo_add_test(train_trainer_test SOURCES trainer_test.cc TORCH LIBS rdvo_train rdvo_train_testing
     LABELS train TIMEOUT 400)
   # Benchmark (not a test): bench/train.sh runs it under mpirun -np 1 and 2.
