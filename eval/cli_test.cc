@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
 #include <torch/torch.h>
 
 #include <nlohmann/json.hpp>
@@ -21,6 +22,7 @@
 #include "eval/odom_metrics.h"
 #include "geometry/pose_io.h"
 #include "model/checkpoint.h"
+#include "preprocess/synth.h"
 #include "tests/test_util.h"
 
 namespace rdvo::eval {
@@ -51,6 +53,24 @@ void ExpectCliError(const std::string& args, const std::vector<std::string>& nee
   ASSERT_EQ(lines.size(), 1u) << args << "\n" << r.output;
   EXPECT_EQ(lines[0].rfind("rdvo ", 0), 0u) << lines[0];
   for (const auto& n : needles) EXPECT_NE(lines[0].find(n), std::string::npos) << "'" << n << "' not in: " << lines[0];
+}
+
+// The numbers of the line after the line starting with `header` (the report's value line), or of the line
+// itself from the first digit on when `same_line`.
+std::vector<double> NumbersAfter(const std::string& text, const std::string& header, bool same_line = false) {
+  std::istringstream in(text);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind(header, 0) != 0) continue;
+    if (!same_line && !std::getline(in, line)) break;
+    if (same_line) line = line.substr(header.size());
+    std::istringstream nums(line);
+    std::vector<double> v;
+    for (double x; nums >> x;) v.push_back(x);
+    return v;
+  }
+  ADD_FAILURE() << "no line starting with '" << header << "' in:\n" << text;
+  return {};
 }
 
 void ExpectSameMetrics(const nlohmann::json& j, const DepthMetrics& m, const std::string& what) {
@@ -143,6 +163,95 @@ TEST_F(EvalCli, InferRejectsBadInputs) {
   ExpectCliError("infer --checkpoint " + Q(ckpt) + " --input " + Q(tmp_ / "bad"), {"--out is required"});
 }
 
+// Video input: 12 rendered frames written as MJPG in .avi with cv::VideoWriter. `rdvo infer` on the video
+// gives 12 frames whose outputs are identical to `rdvo infer` on the same frames decoded into a folder
+// (frame k named k), timestamps k / fps; against the lossless originals the depth agrees within the codec's
+// error, and each frame's output is closer to its own original than to the neighbouring frames'.
+TEST_F(EvalCli, InferOnAVideoFileEqualsInferOnItsFrames) {
+  const fs::path ckpt = MakeCheckpoint();
+  preprocess::SynthOptions so;
+  so.frames = 12;
+  so.height = 64;
+  so.width = 208;
+  const preprocess::SynthScene scene(so, 5);
+  const fs::path video = tmp_ / "clip.avi", decoded = tmp_ / "decoded", originals = tmp_ / "originals";
+  fs::create_directories(decoded);
+  fs::create_directories(originals);
+  {
+    cv::VideoWriter writer(video.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0, cv::Size(208, 64));
+    ASSERT_TRUE(writer.isOpened()) << "no MJPG .avi writer in this OpenCV";
+    for (int f = 0; f < 12; ++f) {
+      cv::Mat rgb, bgr;
+      scene.Render(f, &rgb, nullptr);
+      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+      writer.write(bgr);
+      char name[32];
+      std::snprintf(name, sizeof(name), "%06d.png", f);
+      cv::imwrite((originals / name).string(), bgr);
+    }
+  }
+  {
+    cv::VideoCapture cap(video.string());
+    ASSERT_TRUE(cap.isOpened());
+    int f = 0;
+    for (cv::Mat bgr; cap.read(bgr); ++f) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "%06d.png", f);
+      cv::imwrite((decoded / name).string(), bgr);
+    }
+    ASSERT_EQ(f, 12);
+  }
+  auto infer = [&](const fs::path& input, const fs::path& out) {
+    const CommandResult r = RunCommand(RdvoBin() + " infer --threads 1 --npy --checkpoint " + Q(ckpt) + " --input " +
+                                       Q(input) + " --out " + Q(out));
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    EXPECT_NE(r.output.find("12 frames"), std::string::npos) << r.output;
+  };
+  infer(video, tmp_ / "from_video");
+  infer(decoded, tmp_ / "from_folder");
+  infer(originals, tmp_ / "from_originals");
+
+  const auto kitti_video = geometry::ReadPoseFile((tmp_ / "from_video" / "poses_kitti.txt").string());
+  const auto kitti_folder = geometry::ReadPoseFile((tmp_ / "from_folder" / "poses_kitti.txt").string());
+  ASSERT_EQ(kitti_video.size(), 12u);
+  ASSERT_EQ(kitti_folder.size(), 12u);
+  const auto tum = geometry::ReadPoseFile((tmp_ / "from_video" / "poses_tum.txt").string());
+  ASSERT_EQ(tum.size(), 12u);
+  std::vector<cv::Mat> video_depth, original_depth;
+  for (int f = 0; f < 12; ++f) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06d", f);
+    const cv::Mat a = ReadDepthFile((tmp_ / "from_video" / "npy" / (std::string(name) + ".npy")).string());
+    const cv::Mat b = ReadDepthFile((tmp_ / "from_folder" / "npy" / (std::string(name) + ".npy")).string());
+    ASSERT_EQ(a.size(), cv::Size(104, 32)) << name;
+    EXPECT_EQ(cv::norm(a, b, cv::NORM_INF), 0.0) << name;  // the very same pixels went in
+    EXPECT_TRUE(fs::exists(tmp_ / "from_video" / "depth" / (std::string(name) + ".png"))) << name;
+    EXPECT_EQ((kitti_video.T_world_cam[f] - kitti_folder.T_world_cam[f]).cwiseAbs().maxCoeff(), 0.0) << name;
+    EXPECT_NEAR(tum.timestamps[f], 0.1 * f, 1e-6) << name;  // frame k is shown at k / fps
+    video_depth.push_back(a);
+    original_depth.push_back(
+        ReadDepthFile((tmp_ / "from_originals" / "npy" / (std::string(name) + ".npy")).string()));
+  }
+  std::ifstream in(tmp_ / "from_video" / "infer.json");
+  nlohmann::json info;
+  in >> info;
+  EXPECT_EQ(info["frames"], 12);
+  // Against the originals: a small relative error, and frame k matches original k best.
+  auto mean_rel = [](const cv::Mat& a, const cv::Mat& b) {
+    cv::Mat d;
+    cv::absdiff(a, b, d);
+    return cv::mean(d / b)[0];
+  };
+  for (int f = 0; f < 12; ++f) {
+    const double own = mean_rel(video_depth[f], original_depth[f]);
+    EXPECT_LT(own, 0.02) << f;
+    for (int g : {f - 1, f + 1})
+      if (g >= 0 && g < 12) {
+        EXPECT_LT(own, mean_rel(video_depth[f], original_depth[g])) << f << " vs " << g;
+      }
+  }
+}
+
 // ------------------------------------------------------------------------------------ eval-depth folders
 TEST_F(EvalCli, EvalDepthFoldersMatchTheLibrary) {
   std::mt19937 rng(3);
@@ -201,7 +310,136 @@ TEST_F(EvalCli, EvalDepthFoldersRejectBadInputs) {
   ExpectCliError(args + " --windows 1,10", {"need --split eigen"});
 }
 
+// The text report of folder mode on inputs whose metrics have closed forms. Image a (10x20): GT 10 m with
+// its first row missing; prediction 12 m in the left half, 15 m in the right (ratios 1.2 and 1.5 on 90
+// pixels each). Image b: GT 20 m, prediction 18 m (ratio 0.9) on all 200 pixels.
+TEST_F(EvalCli, EvalDepthTextReportHasTheClosedFormMetrics) {
+  const fs::path pred = tmp_ / "pred", gt = tmp_ / "gt";
+  fs::create_directories(pred);
+  fs::create_directories(gt);
+  cv::Mat ga(10, 20, CV_32F, cv::Scalar(10.f)), pa(10, 20, CV_32F, cv::Scalar(12.f));
+  ga.row(0).setTo(0.f);
+  pa.colRange(10, 20).setTo(15.f);
+  WriteDepthPng((gt / "a.png").string(), ga);
+  WriteDepthPng((pred / "a.png").string(), pa);
+  WriteDepthPng((gt / "b.png").string(), cv::Mat(10, 20, CV_32F, cv::Scalar(20.f)));
+  WriteDepthPng((pred / "b.png").string(), cv::Mat(10, 20, CV_32F, cv::Scalar(18.f)));
+  const std::string args = "eval-depth --crop none --max-depth 80 --pred " + Q(pred) + " --gt " + Q(gt);
+  // Per image a: abs_rel (0.2 + 0.5) / 2, sq_rel (4 + 25) / 10 / 2, rmse sqrt((4 + 25) / 2),
+  // rmse_log sqrt((ln² 1.2 + ln² 1.5) / 2), a1 = half the pixels (1.5 > 1.25), a2 = a3 = 1.
+  // Image b: 0.1, 4 / 20, 2, |ln 0.9|, 1, 1, 1. The report averages the images.
+  const double la = std::sqrt((std::pow(std::log(1.2), 2) + std::pow(std::log(1.5), 2)) / 2);
+  const std::vector<double> plain = {(0.35 + 0.1) / 2, (1.45 + 0.2) / 2,       (std::sqrt(14.5) + 2) / 2,
+                                     (la - std::log(0.9)) / 2, 0.75, 1.0, 1.0};
+  const CommandResult r = RunCommand(RdvoBin() + " " + args);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output.rfind("crop none, 0.001 < gt < 80 m\n", 0), 0u) << r.output;
+  std::vector<double> v = NumbersAfter(r.output, "   abs_rel");
+  ASSERT_EQ(v.size(), 7u) << r.output;
+  for (size_t k = 0; k < 7; ++k) EXPECT_NEAR(v[k], plain[k], 0.6e-4) << k << "\n" << r.output;
+  EXPECT_NE(r.output.find("(2 images, 380 valid pixels)"), std::string::npos) << r.output;
+  EXPECT_EQ(r.output.find("median scaling"), std::string::npos) << r.output;
+
+  // Median scaling: ratio median(gt) / median(pred) = 10 / 13.5 for a (numpy's median of an even count:
+  // the mean of 12 and 15), 20 / 18 for b, which then is exact. a's scaled predictions are 10 (1 -+ 1/9).
+  const double s = 10 / 13.5, lb = std::sqrt((std::pow(std::log(8.0 / 9), 2) + std::pow(std::log(10.0 / 9), 2)) / 2);
+  const std::vector<double> scaled = {1.0 / 9 / 2, 100.0 / 81 / 10 / 2, 10.0 / 9 / 2, lb / 2, 1.0, 1.0, 1.0};
+  const CommandResult m = RunCommand(RdvoBin() + " " + args + " --median-scaling");
+  ASSERT_EQ(m.exit_code, 0) << m.output;
+  EXPECT_EQ(m.output.rfind("crop none, 0.001 < gt < 80 m, median scaling\n", 0), 0u) << m.output;
+  v = NumbersAfter(m.output, "   abs_rel");
+  ASSERT_EQ(v.size(), 7u) << m.output;
+  for (size_t k = 0; k < 7; ++k) EXPECT_NEAR(v[k], scaled[k], 0.6e-4) << k << "\n" << m.output;
+  const std::string ratios = "median scaling ratios: mean ";
+  const size_t at = m.output.find(ratios);
+  ASSERT_NE(at, std::string::npos) << m.output;
+  double mean = 0, std_dev = 0, median = 0;
+  ASSERT_EQ(std::sscanf(m.output.c_str() + at, "median scaling ratios: mean %lf std %lf median %lf", &mean, &std_dev,
+                        &median),
+            3)
+      << m.output;
+  const double rb = 20.0 / 18;
+  EXPECT_NEAR(mean, (s + rb) / 2, 0.6e-4);
+  EXPECT_NEAR(std_dev, (rb - s) / 2, 0.6e-4);  // population std of two values
+  EXPECT_NEAR(median, (s + rb) / 2, 0.6e-4);
+}
+
 // ------------------------------------------------------------------------------------------- eval-odom
+// The text report on a trajectory with closed-form errors: GT drives 1000 m straight along z in 1 m
+// frames, the prediction says 0.9 m per frame. Devkit segments start every 10 frames and end at the first
+// frame *beyond* first + length, i.e. length + 1 m later: (999 - L) / 10 + 1 segments of each length L,
+// each off by 0.1 (L + 1) m, so t_err(L) = 10 (1 + 1 / L) %. No rotation: r_err 0. ATE (no alignment) =
+// 0.1 sqrt(mean i²), RPE 0.1 m per frame pair. 7-DoF alignment recovers scale 1/0.9 and no error.
+TEST_F(EvalCli, EvalOdomTextReportHasTheClosedFormErrors) {
+  std::vector<Eigen::Matrix4d> gt(1001, Eigen::Matrix4d::Identity()), pred = gt;
+  for (int i = 0; i <= 1000; ++i) {
+    gt[i](2, 3) = i;
+    pred[i](2, 3) = 0.9 * i;
+  }
+  const fs::path gt_path = tmp_ / "straight.txt", pred_path = tmp_ / "pred.txt";
+  geometry::WritePosesKitti(gt_path.string(), gt);
+  geometry::WritePosesKitti(pred_path.string(), pred);
+  int64_t segments = 0;
+  double t_err_sum = 0, sum_i2 = 0;
+  std::vector<int64_t> per_length;
+  for (int L = 100; L <= 800; L += 100) {
+    const int64_t n = (999 - L) / 10 + 1;
+    per_length.push_back(n);
+    segments += n;
+    t_err_sum += n * 10.0 * (1.0 + 1.0 / L);
+  }
+  for (int i = 0; i <= 1000; ++i) sum_i2 += 1.0 * i * i;
+  const double ate = 0.1 * std::sqrt(sum_i2 / 1001);
+
+  const CommandResult r = RunCommand(RdvoBin() + " eval-odom --align none --gt " + Q(gt_path) + " --pred " + Q(pred_path));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  // seq align t_err% r_deg/100m r_deg/m ATE_m RPE_m RPE_deg segments frames
+  std::vector<double> v = NumbersAfter(r.output, "straight     none", /*same_line=*/true);
+  ASSERT_EQ(v.size(), 8u) << r.output;
+  EXPECT_NEAR(v[0], t_err_sum / segments, 0.6e-4) << r.output;
+  EXPECT_NEAR(v[1], 0.0, 0.6e-4);
+  EXPECT_NEAR(v[2], 0.0, 0.6e-6);
+  EXPECT_NEAR(v[3], ate, 0.6e-4);
+  EXPECT_NEAR(v[4], 0.1, 0.6e-4);
+  EXPECT_NEAR(v[5], 0.0, 0.6e-4);
+  EXPECT_EQ(v[6], segments);
+  EXPECT_EQ(v[7], 1001);
+  EXPECT_EQ(segments, 440);
+  for (int k = 0; k < 8; ++k) {
+    const int L = 100 * (k + 1);
+    char head[32];
+    std::snprintf(head, sizeof(head), "  %6d m", L);
+    const std::vector<double> row = NumbersAfter(r.output, head, /*same_line=*/true);
+    ASSERT_EQ(row.size(), 3u) << head << "\n" << r.output;
+    EXPECT_NEAR(row[0], 10.0 * (1.0 + 1.0 / L), 0.6e-4) << L;
+    EXPECT_NEAR(row[1], 0.0, 0.6e-4) << L;
+    EXPECT_EQ(row[2], per_length[k]) << L;
+  }
+  EXPECT_EQ(r.output.find("alignment scale"), std::string::npos) << r.output;
+
+  const CommandResult a = RunCommand(RdvoBin() + " eval-odom --align 7dof --gt " + Q(gt_path) + " --pred " + Q(pred_path));
+  ASSERT_EQ(a.exit_code, 0) << a.output;
+  v = NumbersAfter(a.output, "straight     7dof", /*same_line=*/true);
+  ASSERT_EQ(v.size(), 8u) << a.output;
+  for (int k : {0, 1, 3, 4, 5}) EXPECT_NEAR(v[k], 0.0, 0.6e-4) << k << "\n" << a.output;
+  EXPECT_EQ(v[6], 440);
+  EXPECT_NEAR(NumbersAfter(a.output, "  alignment scale", true).at(0), 1 / 0.9, 0.6e-6) << a.output;
+
+  // Shorter than 100 m: no segments, and the report says so.
+  gt.resize(50);
+  pred.resize(50);
+  geometry::WritePosesKitti(gt_path.string(), gt);
+  geometry::WritePosesKitti(pred_path.string(), pred);
+  const CommandResult s = RunCommand(RdvoBin() + " eval-odom --gt " + Q(gt_path) + " --pred " + Q(pred_path));
+  ASSERT_EQ(s.exit_code, 0) << s.output;
+  EXPECT_NE(s.output.find("no devkit segments"), std::string::npos) << s.output;
+  v = NumbersAfter(s.output, "straight     none", true);
+  ASSERT_EQ(v.size(), 8u) << s.output;
+  EXPECT_NEAR(v[3], 0.1 * std::sqrt(49.0 * 50 * 99 / 6 / 50), 0.6e-4);
+  EXPECT_EQ(v[6], 0);
+  EXPECT_EQ(v[7], 50);
+}
+
 TEST_F(EvalCli, EvalOdomMatchesTheLibraryAndRejectsBadInputs) {
   RDVO_REQUIRE_PREREQUISITE(!shared_.empty(), "../shared/data (real KITTI samples)");
   const fs::path gt_path = shared_ / "kitti_odom_poses" / "04.txt";

@@ -9,7 +9,9 @@
 #include <map>
 #include <sstream>
 
+#include "model/checkpoint.h"
 #include "model/sequence.h"
+#include "model/summary.h"
 #include "tests/test_util.h"
 
 namespace rdvo::model {
@@ -122,6 +124,74 @@ TEST_F(ExportTest, PythonReferenceNetsReproduceOutputs) {
     EXPECT_LT((py.at("pose_vec") - out.pose_vec).abs().max().item<double>(), 1e-6) << preset;
     EXPECT_GT(out.pose_vec.select(1, 2).abs().sum().item<double>(), 0.0);
   }
+}
+
+
+// `rdvo export` of a checkpoint: the printed summary, then Python reads the file, reproduces the loaded
+// checkpoint's outputs with bench/model_ref.py's nets and writes the dict back bit-identically.
+TEST_F(ExportTest, CliExportOfACheckpointRoundTripsThroughPython) {
+  REQUIRE_PYTHON_TORCH();
+  const std::string bin = rdvo::testing::RdvoBin();
+  RDVO_REQUIRE_PREREQUISITE(std::filesystem::exists(bin), "the rdvo binary at " + bin);
+  rdvo::testing::TempDir tmp("rdvo-export-cli");
+  ModelConfig c = ModelConfig::Preset("tiny");
+  c.pose_translation_scale = 1.0;  // the rdvo preset's output scales (distinct t and r scales)
+  {
+    DepthNet depth(c);
+    PoseNet pose(c);
+    SaveModel((tmp / "ckpt").string(), c, depth, pose);
+  }
+  const std::string weights = (tmp / "weights.pt").string();
+  const auto r = rdvo::testing::RunCommand(bin + " export --checkpoint " + (tmp / "ckpt").string() + " --out " + weights);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  LoadedModel m = LoadModel((tmp / "ckpt").string());
+  size_t tensors = 0;
+  for (const torch::nn::Module* net : {static_cast<const torch::nn::Module*>(m.depth.get()),
+                                       static_cast<const torch::nn::Module*>(m.pose.get())})
+    tensors += net->named_parameters(true).size() + net->named_buffers(true).size();
+  EXPECT_NE(r.output.find("wrote " + weights + ": " + std::to_string(tensors) + " tensors; " + ParameterSummary(c)),
+            std::string::npos)
+      << r.output;
+
+  std::ofstream(tmp / "config.json") << c.ToJson().dump();
+  const auto images = torch::rand({1, 4, 3, c.height, c.width});
+  {
+    c10::Dict<std::string, torch::Tensor> in;
+    in.insert("images", images);
+    const auto bytes = torch::pickle_save(c10::IValue(in));
+    std::ofstream((tmp / "input.pt").string(), std::ios::binary).write(bytes.data(), bytes.size());
+  }
+  const std::string cmd = std::string(kPython) + " " + (rdvo::testing::SourceDir() / "bench" / "model_ref.py").string() +
+                          " --config-json " + (tmp / "config.json").string() + " --check-weights " + weights +
+                          " --check-input " + (tmp / "input.pt").string() + " --check-output " +
+                          (tmp / "output.pt").string() + " && " + kPython +
+                          " -c 'import sys, torch; torch.save(torch.load(sys.argv[1]), sys.argv[2])' " + weights + " " +
+                          (tmp / "back.pt").string();
+  const auto py = rdvo::testing::RunCommand(cmd);
+  ASSERT_EQ(py.exit_code, 0) << cmd << "\n" << py.output;
+  const auto out = ReadExported((tmp / "output.pt").string());
+  torch::NoGradGuard no_grad;
+  const SequenceOutput ref = RunSequence(m.depth, m.pose, images);
+  ASSERT_EQ(out.at("inv_depth").sizes(), ref.inv_depth.sizes());
+  EXPECT_LT((out.at("inv_depth") - ref.inv_depth).abs().max().item<double>(), 1e-4);
+  ASSERT_EQ(out.at("pose_vec").sizes(), ref.pose_vec.sizes());
+  EXPECT_LT((out.at("pose_vec") - ref.pose_vec).abs().max().item<double>(), 1e-6);
+  EXPECT_GT(ref.pose_vec.narrow(1, 1, 3).abs().sum().item<double>(), 0.0);  // frames after the first move
+  // Every tensor Python saved back equals the checkpoint's.
+  const auto back = ReadExported((tmp / "back.pt").string());
+  const auto cpp = NamedTensors(m.depth, m.pose);
+  ASSERT_EQ(back.size(), tensors);
+  for (const auto& item : cpp) EXPECT_TRUE(torch::equal(back.at(item.key()), item.value())) << item.key();
+
+  // Refusals: one message, exit 1.
+  const auto missing = rdvo::testing::RunCommand(bin + " export --checkpoint " + (tmp / "none").string() + " --out " + weights);
+  EXPECT_EQ(missing.exit_code, 1);
+  EXPECT_EQ(missing.output.rfind("rdvo export: ", 0), 0u) << missing.output;
+  EXPECT_NE(missing.output.find("is " + (tmp / "none").string() + " a model checkpoint?"), std::string::npos)
+      << missing.output;
+  const auto no_out = rdvo::testing::RunCommand(bin + " export --checkpoint " + (tmp / "ckpt").string());
+  EXPECT_EQ(no_out.exit_code, 1);
+  EXPECT_NE(no_out.output.find("--checkpoint DIR and --out FILE are required"), std::string::npos) << no_out.output;
 }
 
 }  // namespace

@@ -1,6 +1,9 @@
 # Cross-folder and end-to-end tests (CLI, MPI, faults). Unit tests live beside the code they test.
 rdvo_add_test(cli_test SOURCES cli_test.cc LIBS rdvo_common)
 rdvo_add_test(skip_report_test SOURCES skip_report_test.cc LIBS rdvo_common TIMEOUT 60)
+# `rdvo demo` reduced to seconds, its report checked against the files it wrote (tests/demo_test.cc).
+rdvo_add_test(demo_test SOURCES demo_test.cc LIBS rdvo_common opencv_core opencv_imgcodecs LABELS demo TIMEOUT 300)
+target_include_directories(demo_test PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 # Real single-node Slurm running both sbatch files (cluster/slurm_test.sh; exit 77 = Slurm absent).
 add_test(NAME cluster_slurm COMMAND bash ${CMAKE_SOURCE_DIR}/cluster/slurm_test.sh $<TARGET_FILE:rdvo>)
