@@ -51,7 +51,9 @@ void ExpectValidOutputs(const ModelConfig& c, const SequenceOutput& out, int64_t
   EXPECT_LT(out.inv_depth.max().item<double>(), c.inv_depth_scale + c.inv_depth_min) << c.name;
   EXPECT_TRUE(torch::isfinite(out.pose_vec).all().item<bool>()) << c.name;
   EXPECT_DOUBLE_EQ(out.pose_vec.select(1, 0).abs().sum().item<double>(), 0.0) << "first pose = identity";
-  if (T > 1) EXPECT_GT(out.pose_vec.select(1, 1).abs().sum().item<double>(), 0.0) << c.name;
+  if (T > 1) {
+    EXPECT_GT(out.pose_vec.select(1, 1).abs().sum().item<double>(), 0.0) << c.name;
+  }
 }
 
 TEST_F(NetsTest, DepthInitAndTranslationScale) {
@@ -168,7 +170,9 @@ TEST_F(NetsTest, SequenceEqualsFrameByFrame) {
       ds = ds_next;
       ps = ps_next;
       EXPECT_TRUE(torch::equal(seq.inv_depth.select(1, t), xi)) << preset << " frame " << t;
-      if (t > 0) EXPECT_TRUE(torch::equal(seq.pose_vec.select(1, t), p)) << preset << " frame " << t;
+      if (t > 0) {
+        EXPECT_TRUE(torch::equal(seq.pose_vec.select(1, t), p)) << preset << " frame " << t;
+      }
     }
     // The streaming runner matches too, and Reset() starts over.
     SequenceRunner runner(depth, pose);
@@ -249,12 +253,10 @@ TEST_F(NetsTest, PaperParameterCountsAndFullSizeForward) {
   DepthNet depth(c);
   PoseNet pose(c);
   const ParameterCounts paper = CountModelParameters(depth, pose);
-  // Independent estimate in the issue: DepthNet ~41.7 M, PoseNet ~37.3 M. rdvo's convs that feed a norm
-  // have no bias, which is where small differences come from.
+  // Independent estimate in the issue: DepthNet ~41.7 M, PoseNet ~37.3 M. The exact counts of every
+  // preset are checked against a hand count from the layer shapes in model/summary_test.cc.
   EXPECT_NEAR(paper.depth / 1e6, 41.7, 0.1);
   EXPECT_NEAR(paper.pose / 1e6, 37.3, 0.1);
-  EXPECT_EQ(paper.depth, 41655505);
-  EXPECT_EQ(paper.pose, 37338054);
   std::printf("%s\n", ParameterSummary(c).c_str());
   const ParameterCounts tiny = CountModelParameters(ModelConfig::Preset("tiny"));
   EXPECT_LT(tiny.depth, paper.depth / 10);

@@ -48,4 +48,6 @@ done
 [ "${1:-}" = "--no-build" ] && exit 0
 
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release
-cmake --build build
+# Build jobs: RDVO_BUILD_JOBS, else one per core: on the 2-core box -j2 builds a cold clone in 778 s at a
+# 2.5 GiB peak, Ninja's default -j4 in 820 s at 2.8 GiB (BENCHMARKS.md "CI time").
+cmake --build build -j "${RDVO_BUILD_JOBS:-$(nproc)}"
