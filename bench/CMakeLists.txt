@@ -14,7 +14,16 @@ if(TARGET rdvo_infer AND TARGET rdvo_preprocess)
   target_link_libraries(rdvo PRIVATE rdvo_bench)
 endif()
 if(TARGET rdvo_bench AND TARGET rdvo_train)
-  # Learning against ground truth (issue 13): minutes of training, so label slow.
+  # Learning against ground truth (issue 13): minutes of training, so label slow. One ctest entry per
+  # case, each with the whole timeout, and OMP_WAIT_POLICY=PASSIVE: on a fully loaded machine (two suites
+  # side by side) LibTorch's spinning OpenMP threads made the supervised case take 468 s (PASSIVE: 231 s,
+  # the same metrics) and the three cases together did not fit 1200 s (BENCHMARKS.md "CI time").
+  # RUN_SERIAL: each case trains on 2 threads, so two at once under `ctest -j` would oversubscribe.
   rdvo_add_test(bench_learn_test SOURCES learn_test.cc TORCH LIBS rdvo_bench rdvo_train
-    LABELS "learning;slow" TIMEOUT 1200)
+    LABELS "learning;slow" TIMEOUT 1200
+    CASES LearningTest.SupervisedTinyOnHeldOutSequence LearningTest.UnsupervisedTinyOnHeldOutSequence
+          LearningTest.OverfittingRealKittiRawLowersPhotometricAndLidarDepthError
+    ENV OMP_WAIT_POLICY=PASSIVE)
+  set_tests_properties(bench_learn_test_SupervisedTinyOnHeldOutSequence bench_learn_test_UnsupervisedTinyOnHeldOutSequence
+    bench_learn_test_OverfittingRealKittiRawLowersPhotometricAndLidarDepthError PROPERTIES RUN_SERIAL ON)
 endif()
