@@ -114,12 +114,13 @@ add_library(rdvo_gtest_main STATIC tests/gtest_main.cc)
 target_include_directories(rdvo_gtest_main PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rdvo_gtest_main PUBLIC GTest::gtest)
 
-# rdvo_add_test(<name> SOURCES ... LIBS ... [LABELS ...] [TIMEOUT s] [CASES Suite.Case ...] [ENV VAR=value ...])
+# rdvo_add_test(<name> SOURCES ... LIBS ... [LABELS ...] [TIMEOUT s] [CASES Suite.Case ...] [ENV VAR=value ...]
+#               [TORCH] [SERIAL])
 # With CASES: one ctest entry <name>_<Case> per GoogleTest case (--gtest_filter), each with the whole
-# TIMEOUT, for binaries whose cases take minutes each (the learning tests).
+# TIMEOUT, for binaries whose cases take minutes each (the learning tests). SERIAL: RUN_SERIAL entries.
 include(CTest)
 function(rdvo_add_test name)
-  cmake_parse_arguments(A "TORCH" "TIMEOUT" "SOURCES;LIBS;LABELS;CASES;ENV" ${ARGN})
+  cmake_parse_arguments(A "TORCH;SERIAL" "TIMEOUT" "SOURCES;LIBS;LABELS;CASES;ENV" ${ARGN})
   add_executable(${name} ${A_SOURCES})
   target_link_libraries(${name} PRIVATE ${A_LIBS} GTest::gtest rdvo_gtest_main)
   if(A_TORCH)
@@ -147,6 +148,9 @@ function(rdvo_add_test name)
   set_tests_properties(${entries} PROPERTIES TIMEOUT ${A_TIMEOUT} SKIP_RETURN_CODE 77 ENVIRONMENT "${env}")
   if(A_LABELS)
     set_tests_properties(${entries} PROPERTIES LABELS "${A_LABELS}")
+  endif()
+  if(A_SERIAL)
+    set_tests_properties(${entries} PROPERTIES RUN_SERIAL ON)
   endif()
 endfunction()
 

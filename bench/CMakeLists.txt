@@ -23,7 +23,5 @@ if(TARGET rdvo_bench AND TARGET rdvo_train)
     LABELS "learning;slow" TIMEOUT 1200
     CASES LearningTest.SupervisedTinyOnHeldOutSequence LearningTest.UnsupervisedTinyOnHeldOutSequence
           LearningTest.OverfittingRealKittiRawLowersPhotometricAndLidarDepthError
-    ENV OMP_WAIT_POLICY=PASSIVE)
-  set_tests_properties(bench_learn_test_SupervisedTinyOnHeldOutSequence bench_learn_test_UnsupervisedTinyOnHeldOutSequence
-    bench_learn_test_OverfittingRealKittiRawLowersPhotometricAndLidarDepthError PROPERTIES RUN_SERIAL ON)
+    ENV OMP_WAIT_POLICY=PASSIVE SERIAL)
 endif()

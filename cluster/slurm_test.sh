@@ -22,9 +22,14 @@ eval "$(bash "$here/slurm_local.sh" start "$work/slurm" | grep '^SLURM_CONF=')"
 export SLURM_CONF OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 RDVO_BIN
 cd "$work"
 
-# Fails (exit 1) once the shared deadline has passed, saying what it was waiting for.
-check_deadline() {  # check_deadline WHAT
-  if [ "$SECONDS" -ge "$deadline" ]; then echo "FAIL: $1 after ${budget}s (the test's budget)"; squeue || true; exit 1; fi
+# Fails (exit 1) once the shared deadline has passed, saying what it was waiting for (and showing LOGS).
+check_deadline() {  # check_deadline WHAT [LOGS...]
+  [ "$SECONDS" -ge "$deadline" ] || return 0
+  echo "FAIL: $1 after ${budget}s (the test's budget)"
+  shift
+  [ $# -eq 0 ] || cat "$@" || true
+  squeue || true
+  exit 1
 }
 wait_job() {  # wait_job ID: until the job has left the queue
   while squeue -h -j "$1" 2>/dev/null | grep -q .; do
@@ -52,8 +57,7 @@ export RDVO_TRAIN_ARGS="--config tiny --mode supervised --max-steps 400 --epochs
 train_id=$(sbatch --parsable --chdir "$work" "$here/slurm/train.sbatch")
 # Preempt once the first periodic checkpoint exists (well before step 400).
 until [ -f "$work/run/latest" ]; do
-  if [ "$SECONDS" -ge "$deadline" ]; then cat rdvo-train-*.out || true; fi
-  check_deadline "no checkpoint of job $train_id"
+  check_deadline "no checkpoint of job $train_id" rdvo-train-*.out
   sleep 1
 done
 scancel --batch --signal=TERM "$train_id"
