@@ -85,7 +85,13 @@ void ApplyModelFidelityFlags(rdvo::model::ModelConfig* cfg) {
 DEFINE_int32(epochs, 0, "train: total epochs (0 = preset: 30)");
 DEFINE_int32(consecutive_epochs, -1, "train: curriculum: consecutive-view epochs before multi-view (-1 = preset: 20)");
 DEFINE_int64(max_steps, 0, "train: stop after this many global steps (0 = run all epochs)");
-DEFINE_int32(batch, 0, "train: windows per rank per step (0 = preset: paper 1, official 3)");
+DEFINE_int32(batch, 0, "train: windows per rank per micro-batch (0 = preset: paper 1, official 3)");
+DEFINE_int32(accumulate, 0, "train: micro-batches per step per rank (gradient accumulation); global batch = ranks x "
+             "batch x accumulate. 0 = auto: 1, or on --resume what keeps the checkpoint's global batch");
+DEFINE_string(global_batch_change, "refuse",
+              "train: on --resume, when the global batch would differ from the checkpoint's: refuse | linear "
+              "(lr x G'/G) | sqrt (lr x sqrt(G'/G)) | keep (same lr)");
+DEFINE_bool(log_windows, false, "train: log the dataset indices of every global step in metrics.jsonl (\"windows\")");
 DEFINE_double(lr, 0, "train: Adam learning rate (0 = preset: paper 2e-4, official 1e-4)");
 DEFINE_double(beta1, -1, "train: Adam beta1 (-1 = 0.9)");
 DEFINE_double(beta2, -1, "train: Adam beta2 (-1 = 0.999)");
@@ -159,6 +165,10 @@ int Run(int argc, char** argv) {
     if (FLAGS_consecutive_epochs >= 0) o.consecutive_epochs = FLAGS_consecutive_epochs;
     o.max_steps = FLAGS_max_steps;
     if (FLAGS_batch > 0) o.batch = FLAGS_batch;
+    if (FLAGS_accumulate < 0) throw std::invalid_argument("--accumulate must be >= 0 (0 = auto)");
+    o.accumulate = FLAGS_accumulate;
+    o.global_batch_change = rdvo::train::ParseGlobalBatchChange(FLAGS_global_batch_change);
+    o.log_windows = FLAGS_log_windows;
     if (FLAGS_lr > 0) o.lr = FLAGS_lr;
     if (FLAGS_beta1 >= 0) o.beta1 = FLAGS_beta1;
     if (FLAGS_beta2 >= 0) o.beta2 = FLAGS_beta2;

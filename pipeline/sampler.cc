@@ -17,6 +17,15 @@ SamplerPosition SamplerPosition::Next(int64_t steps_per_epoch) const {
   return next;
 }
 
+int64_t StepsLeftInEpoch(int64_t dataset_size, int64_t start, int64_t global_batch) {
+  if (dataset_size < 1 || start < 0 || global_batch < 1)
+    throw std::invalid_argument("StepsLeftInEpoch: need dataset_size >= 1, start >= 0, global_batch >= 1 (got " +
+                                std::to_string(dataset_size) + ", " + std::to_string(start) + ", " +
+                                std::to_string(global_batch) + ")");
+  if (start >= dataset_size) return 0;
+  return (dataset_size - start + global_batch - 1) / global_batch;
+}
+
 DistributedSampler::DistributedSampler(int64_t dataset_size, int rank, int world, uint64_t seed, bool shuffle)
     : size_(dataset_size), rank_(rank), world_(world), seed_(seed), shuffle_(shuffle) {
   if (dataset_size < 1)
@@ -44,12 +53,12 @@ std::vector<int64_t> DistributedSampler::Permutation(int epoch) const {
 void DistributedSampler::SetEpoch(int epoch) {
   if (epoch == epoch_ && !indices_.empty()) return;
   epoch_ = epoch;
-  const std::vector<int64_t> perm = Permutation(epoch);
+  perm_ = Permutation(epoch);
   const int64_t n = NumPerRank();
   indices_.resize(static_cast<size_t>(n));
   for (int64_t k = 0; k < n; ++k) {
     const int64_t padded = rank_ + k * world_;
-    indices_[static_cast<size_t>(k)] = perm[static_cast<size_t>(padded % size_)];
+    indices_[static_cast<size_t>(k)] = perm_[static_cast<size_t>(padded % size_)];
   }
 }
 
@@ -65,9 +74,36 @@ std::vector<int64_t> DistributedSampler::BatchIndices(int64_t step, int64_t batc
   if (step < 0 || step >= steps)
     throw std::out_of_range("DistributedSampler: step " + std::to_string(step) + " outside [0, " +
                             std::to_string(steps) + ")");
-  std::vector<int64_t> out(static_cast<size_t>(batch));
-  const auto n = static_cast<int64_t>(indices_.size());
-  for (int64_t j = 0; j < batch; ++j) out[static_cast<size_t>(j)] = indices_[static_cast<size_t>((step * batch + j) % n)];
+  GlobalBatch g;
+  g.world = world_;
+  g.batch = batch;
+  return MicroBatchIndices(step * batch * world_, g, rank_, 0);
+}
+
+std::vector<int64_t> DistributedSampler::MicroBatchIndices(int64_t start, const GlobalBatch& g, int rank,
+                                                           int64_t micro) const {
+  if (g.world < 1 || g.batch < 1 || g.accumulate < 1)
+    throw std::invalid_argument("DistributedSampler: world, batch and accumulate must be >= 1");
+  if (rank < 0 || rank >= g.world || micro < 0 || micro >= g.accumulate)
+    throw std::out_of_range("DistributedSampler: rank " + std::to_string(rank) + " / micro-batch " +
+                            std::to_string(micro) + " outside world " + std::to_string(g.world) + " x accumulate " +
+                            std::to_string(g.accumulate));
+  if (start < 0 || start >= size_)
+    throw std::out_of_range("DistributedSampler: epoch position " + std::to_string(start) + " outside [0, " +
+                            std::to_string(size_) + ")");
+  std::vector<int64_t> out(static_cast<size_t>(g.batch));
+  const int64_t base = start + micro * g.world * g.batch + rank;
+  for (int64_t j = 0; j < g.batch; ++j)
+    out[static_cast<size_t>(j)] = perm_[static_cast<size_t>((base + j * g.world) % size_)];
+  return out;
+}
+
+std::vector<int64_t> DistributedSampler::GlobalStepIndices(int64_t start, const GlobalBatch& g) const {
+  if (start < 0 || start >= size_)
+    throw std::out_of_range("DistributedSampler: epoch position " + std::to_string(start) + " outside [0, " +
+                            std::to_string(size_) + ")");
+  std::vector<int64_t> out(static_cast<size_t>(g.size()));
+  for (int64_t q = 0; q < g.size(); ++q) out[static_cast<size_t>(q)] = perm_[static_cast<size_t>((start + q) % size_)];
   return out;
 }
 

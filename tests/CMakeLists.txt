@@ -28,6 +28,18 @@ if(TARGET rdvo_train_testing)
     set_tests_properties(fault_${case} PROPERTIES LABELS fault TIMEOUT ${fault_timeout} RUN_SERIAL ON SKIP_RETURN_CODE 77
       ENVIRONMENT "RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;${RDVO_TEST_SCALE_ENV}")
   endforeach()
+  # Elastic resume (tests/elastic_test.cc): 2 -> 1 and 1 -> 2 ranks, the window set and the weights
+  # against an uninterrupted run; a changed global batch refused or taken with a learning-rate rule.
+  add_executable(elastic_test elastic_test.cc)
+  target_link_libraries(elastic_test PRIVATE rdvo_train GTest::gtest rdvo_gtest_main)
+  rdvo_torch_target(elastic_test)
+  foreach(case TwoRanksResumedOnOneRankKeepTheGlobalBatchByAccumulation OneRankAccumulatingResumedOnTwoRanks
+          AnotherGlobalBatchIsRefusedOrTakenWithAStatedLearningRateRule)
+    add_test(NAME elastic_${case} COMMAND elastic_test --gtest_filter=ElasticTest.${case})
+    rdvo_scaled_timeout(elastic_timeout 300)
+    set_tests_properties(elastic_${case} PROPERTIES LABELS "train;mpi;elastic" TIMEOUT ${elastic_timeout} SKIP_RETURN_CODE 77
+      ENVIRONMENT "RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;${RDVO_TEST_SCALE_ENV}")
+  endforeach()
   # NaN/Inf in one rank's loss or input (RDVO_TEST_NAN_AT_STEP): in-process trainer under mpirun -np 2.
   rdvo_add_mpi_test(fault_nan_mpi_test SOURCES fault_nan_mpi_test.cc LIBS rdvo_train rdvo_train_testing TIMEOUT 180)
   set_tests_properties(fault_nan_mpi_test PROPERTIES LABELS "fault;mpi")

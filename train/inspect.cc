@@ -45,8 +45,17 @@ int InspectCheckpoint(const std::string& path, bool as_json) {
     if (fs::exists(state_path)) {
       std::ifstream in(state_path);
       const json s = json::parse(in);
-      for (const char* k : {"epoch", "step_in_epoch", "global_step", "skipped_steps", "world", "batch"})
+      for (const char* k : {"epoch", "step_in_epoch", "epoch_position", "global_step", "skipped_steps", "world",
+                            "batch", "accumulate", "global_batch", "lr_scale"})
         if (s.contains(k)) out["training"][k] = s.at(k);
+      json& t = out["training"];
+      // Checkpoints from before issue 17: accumulate 1, the position from the step of the epoch.
+      if (!t.contains("accumulate")) t["accumulate"] = 1;
+      if (!t.contains("global_batch")) t["global_batch"] = t.value("world", 1) * t.value("batch", 1);
+      if (!t.contains("epoch_position"))
+        t["epoch_position"] = t.value("step_in_epoch", int64_t{0}) * t["global_batch"].get<int64_t>();
+      if (s.contains("sampler") && s["sampler"].contains("dataset_size"))
+        t["epoch_windows"] = s["sampler"]["dataset_size"];
       if (s.contains("last_metrics")) out["last_metrics"] = s.at("last_metrics");
     }
     const fs::path opt_path = fs::path(dir) / "optimizer.pt";
@@ -95,11 +104,19 @@ int InspectCheckpoint(const std::string& path, bool as_json) {
                 static_cast<long>(out["parameters"]["pose"].get<int64_t>()),
                 static_cast<long>(out["parameters"]["total"].get<int64_t>()));
     if (out["config"].contains("train")) std::printf("train config: %s\n", out["config"]["train"].dump().c_str());
-    if (out.contains("training"))
-      std::printf("training: epoch %d  global step %ld  skipped steps %ld  (world %d, batch %d)\n",
-                  out["training"].value("epoch", 0), static_cast<long>(out["training"].value("global_step", int64_t{0})),
-                  static_cast<long>(out["training"].value("skipped_steps", int64_t{0})), out["training"].value("world", 0),
-                  out["training"].value("batch", 0));
+    if (out.contains("training")) {
+      const json& t = out["training"];
+      std::printf("training: epoch %d  global step %ld  skipped steps %ld\n", t.value("epoch", 0),
+                  static_cast<long>(t.value("global_step", int64_t{0})),
+                  static_cast<long>(t.value("skipped_steps", int64_t{0})));
+      std::printf("world size %d  global batch %ld (world %d x batch %d x accumulate %ld)\n", t.value("world", 0),
+                  static_cast<long>(t.value("global_batch", int64_t{0})), t.value("world", 0), t.value("batch", 0),
+                  static_cast<long>(t.value("accumulate", int64_t{1})));
+      if (t.contains("epoch_windows"))
+        std::printf("position in epoch %d: %ld of %ld windows done\n", t.value("epoch", 0),
+                    static_cast<long>(t.value("epoch_position", int64_t{0})),
+                    static_cast<long>(t["epoch_windows"].get<int64_t>()));
+    }
     if (out.contains("last_metrics")) std::printf("last metrics: %s\n", out["last_metrics"].dump().c_str());
     if (out.contains("optimizer")) std::printf("optimizer: %s\n", out["optimizer"].dump().c_str());
     else std::printf("optimizer: none (model-only checkpoint)\n");

@@ -101,6 +101,10 @@ TEST_F(InspectTest, TrainerCheckpointFieldsMatchTheRun) {
     EXPECT_EQ(j["training"]["skipped_steps"], 0);
     EXPECT_EQ(j["training"]["world"], 1);
     EXPECT_EQ(j["training"]["batch"], 2);
+    EXPECT_EQ(j["training"]["accumulate"], 1);
+    EXPECT_EQ(j["training"]["global_batch"], 2);
+    EXPECT_EQ(j["training"]["epoch_position"], 0);  // the epoch ended with step 3
+    EXPECT_EQ(j["training"]["lr_scale"], 1.0);
     // Adam: one state per parameter tensor, two moments per element, 3 steps each.
     const auto& opt = j["optimizer"];
     EXPECT_EQ(opt["type"], "Adam");
@@ -126,7 +130,9 @@ TEST_F(InspectTest, TrainerCheckpointFieldsMatchTheRun) {
   for (const std::string& line :
        {"checkpoint " + fs::absolute(ckpt).string() + "\n", std::string("model: tiny  32x104  width_mult 0.25  norm group"),
         std::string("parameters: depth 2605909  pose 2336118  total 4942027\n"),
-        std::string("training: epoch 1  global step 3  skipped steps 0  (world 1, batch 2)\n"),
+        std::string("training: epoch 1  global step 3  skipped steps 0\n"),
+        std::string("world size 1  global batch 2 (world 1 x batch 2 x accumulate 1)\n"),
+        std::string("position in epoch 1: 0 of 5 windows done\n"),
         std::string("optimizer: {")})
     EXPECT_NE(text.out.find(line), std::string::npos) << "'" << line << "' not in:\n" << text.out;
 }

@@ -144,10 +144,11 @@ TEST_F(ShardSourceTest, EachRankReadsItsStridedShareOfTheWindows) {
     pipeline::DistributedSampler sampler(source->size(), rank, 3, /*seed=*/5, /*shuffle=*/false);
     sampler.SetEpoch(0);
     ASSERT_EQ(sampler.Indices(), share[rank]) << rank;
-    // Batches of 2 as the trainer draws them (trainer.cc NextBatch): step 0 = entries 0,1; step 1 = entry 2 and
-    // a wrap-around to entry 0.
+    // Batches of 2 as the trainer draws them (pipeline/sampler.h): global steps of 6 windows. Step 0 =
+    // entries 0, 1 of the rank's share; step 1 = positions 6 + r and 9 + r of the epoch, those past
+    // the end padded from its start (window (p % 8)).
     ASSERT_EQ(sampler.StepsPerEpoch(2), 2);
-    const std::vector<std::vector<int64_t>> batches = {{share[rank][0], share[rank][1]}, {share[rank][2], share[rank][0]}};
+    const std::vector<std::vector<int64_t>> batches = {{share[rank][0], share[rank][1]}, {(6 + rank) % 8, (9 + rank) % 8}};
     for (int64_t step = 0; step < 2; ++step) {
       const auto indices = sampler.BatchIndices(step, 2);
       ASSERT_EQ(indices, batches[step]) << rank << " " << step;

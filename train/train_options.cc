@@ -124,6 +124,36 @@ double ScheduledLr(double lr, LrSchedule schedule, int64_t warmup_steps, double 
   return lr * (lr_min_factor + (1.0 - lr_min_factor) * 0.5 * (1.0 + std::cos(kPi * x)));
 }
 
+GlobalBatchChange ParseGlobalBatchChange(const std::string& name) {
+  if (name == "refuse") return GlobalBatchChange::kRefuse;
+  if (name == "linear") return GlobalBatchChange::kLinear;
+  if (name == "sqrt") return GlobalBatchChange::kSqrt;
+  if (name == "keep") return GlobalBatchChange::kKeep;
+  throw std::invalid_argument("unknown global batch change rule '" + name + "' (refuse | linear | sqrt | keep)");
+}
+
+std::string ToString(GlobalBatchChange rule) {
+  switch (rule) {
+    case GlobalBatchChange::kRefuse: return "refuse";
+    case GlobalBatchChange::kLinear: return "linear";
+    case GlobalBatchChange::kSqrt: return "sqrt";
+    case GlobalBatchChange::kKeep: return "keep";
+  }
+  return "?";
+}
+
+double GlobalBatchLrFactor(GlobalBatchChange rule, int64_t from, int64_t to) {
+  if (from < 1 || to < 1) throw std::invalid_argument("GlobalBatchLrFactor: global batches must be >= 1");
+  const double ratio = static_cast<double>(to) / static_cast<double>(from);
+  switch (rule) {
+    case GlobalBatchChange::kLinear: return ratio;
+    case GlobalBatchChange::kSqrt: return std::sqrt(ratio);
+    case GlobalBatchChange::kRefuse:
+    case GlobalBatchChange::kKeep: return 1.0;
+  }
+  return 1.0;
+}
+
 void TrainOptions::Check() const {
   loss.Check();
   auto fail = [](const std::string& m) { throw std::invalid_argument("TrainOptions: " + m); };
@@ -131,6 +161,7 @@ void TrainOptions::Check() const {
   if (!(beta1 >= 0 && beta1 < 1 && beta2 >= 0 && beta2 < 1)) fail("Adam betas must be in [0, 1)");
   if (!(adam_eps > 0)) fail("adam_eps must be > 0");
   if (batch < 1) fail("batch must be >= 1, got " + std::to_string(batch));
+  if (accumulate < 0) fail("accumulate must be >= 0 (0 = auto), got " + std::to_string(accumulate));
   if (epochs < 1) fail("epochs must be >= 1");
   if (consecutive_epochs < 0) fail("consecutive_epochs must be >= 0");
   if (warmup_steps < 0) fail("warmup_steps must be >= 0");
@@ -147,7 +178,9 @@ json TrainOptions::ToJson() const {
           {"lr", lr},               {"beta1", beta1},             {"beta2", beta2},
           {"adam_eps", adam_eps},   {"lr_schedule", ToString(lr_schedule)},
           {"warmup_steps", warmup_steps}, {"lr_min_factor", lr_min_factor},
-          {"batch", batch},         {"epochs", epochs},
+          {"batch", batch},         {"accumulate", accumulate},
+          {"global_batch_change", ToString(global_batch_change)}, {"log_windows", log_windows},
+          {"epochs", epochs},
           {"consecutive_epochs", consecutive_epochs},             {"max_steps", max_steps},
           {"ckpt_every", ckpt_every}, {"ckpt_minutes", ckpt_minutes},
           {"keep_checkpoints", keep_checkpoints}, {"log_every", log_every},   {"val_every", val_every},
@@ -168,6 +201,9 @@ TrainOptions TrainOptions::FromJson(const json& j) {
   o.warmup_steps = j.value("warmup_steps", int64_t{0});
   o.lr_min_factor = j.value("lr_min_factor", 0.05);
   o.batch = j.at("batch").get<int>();
+  o.accumulate = j.value("accumulate", 0);  // keys added with issue 17
+  o.global_batch_change = ParseGlobalBatchChange(j.value("global_batch_change", std::string("refuse")));
+  o.log_windows = j.value("log_windows", false);
   o.epochs = j.at("epochs").get<int>();
   o.consecutive_epochs = j.at("consecutive_epochs").get<int>();
   o.max_steps = j.at("max_steps").get<int64_t>();

@@ -29,6 +29,16 @@ std::string ToString(LrSchedule schedule);
 double ScheduledLr(double lr, LrSchedule schedule, int64_t warmup_steps, double lr_min_factor, int64_t step,
                    int64_t total_steps);
 
+// What a resume does when the global batch (world x batch x accumulate) would differ from the
+// checkpoint's: refuse (the default: keep it with --accumulate or --batch), or change it with a stated
+// learning-rate rule, lr x G'/G (linear, Goyal et al. 2017), lr x sqrt(G'/G) (sqrt, the rule usually
+// quoted for Adam) or lr unchanged (keep). The factor is logged and kept in the checkpoint.
+enum class GlobalBatchChange { kRefuse, kLinear, kSqrt, kKeep };
+GlobalBatchChange ParseGlobalBatchChange(const std::string& name);  // "refuse" | "linear" | "sqrt" | "keep"
+std::string ToString(GlobalBatchChange rule);
+// The learning-rate factor of `rule` for a global batch going from `from` to `to` windows (1 for kRefuse).
+double GlobalBatchLrFactor(GlobalBatchChange rule, int64_t from, int64_t to);
+
 struct TrainOptions {
   std::string preset = "paper";
   TrainMode mode = TrainMode::kUnsupervised;
@@ -39,7 +49,14 @@ struct TrainOptions {
   LrSchedule lr_schedule = LrSchedule::kConstant;
   int64_t warmup_steps = 0;
   double lr_min_factor = 0.05;    // cosine: final lr = lr * lr_min_factor
-  int batch = 1;                  // windows per rank per step
+  int batch = 1;                  // windows per rank per micro-batch
+  // Micro-batches per step per rank (gradient accumulation): the global batch is world x batch x
+  // accumulate. 0 = auto: 1 for a new run; on --resume, whatever keeps the checkpoint's global batch
+  // with this run's world size (e.g. 2 ranks -> 1 rank: 2). A rank's micro-batches see the same
+  // windows, in the same BN-statistics arrangement, as that many ranks would (Trainer::Step).
+  int accumulate = 0;
+  GlobalBatchChange global_batch_change = GlobalBatchChange::kRefuse;
+  bool log_windows = false;       // metrics.jsonl: the dataset indices of every global step ("windows")
   int epochs = 30;                // total epochs
   int consecutive_epochs = 20;    // curriculum: consecutive-view reprojection for these, then multi-view
   int64_t max_steps = 0;          // > 0: stop after this many global steps (even mid-epoch)

@@ -112,6 +112,36 @@ TEST(TrainOptionsTest, RdvoPresetAndTheLearningRateSchedule) {
 
 // The augmentation options: `official` has the released code's scale-and-crop, `paper` and `rdvo` none;
 // the "augment" JSON object round-trips; JSON without it (older checkpoints) reads as no augmentation.
+TEST(TrainOptionsTest, ElasticOptionsAndTheLearningRateRules) {
+  TrainOptions o = TrainOptions::Preset("paper");
+  EXPECT_EQ(o.accumulate, 0);  // auto
+  EXPECT_EQ(o.global_batch_change, GlobalBatchChange::kRefuse);
+  o.accumulate = 3;
+  o.global_batch_change = GlobalBatchChange::kSqrt;
+  o.log_windows = true;
+  const TrainOptions back = TrainOptions::FromJson(o.ToJson());
+  EXPECT_EQ(back.accumulate, 3);
+  EXPECT_EQ(back.global_batch_change, GlobalBatchChange::kSqrt);
+  EXPECT_TRUE(back.log_windows);
+  nlohmann::json old = o.ToJson();  // a checkpoint from before issue 17
+  old.erase("accumulate");
+  old.erase("global_batch_change");
+  old.erase("log_windows");
+  EXPECT_EQ(TrainOptions::FromJson(old).accumulate, 0);
+  o.accumulate = -1;
+  EXPECT_THROW(o.Check(), std::invalid_argument);
+  for (const char* name : {"refuse", "linear", "sqrt", "keep"})
+    EXPECT_EQ(ToString(ParseGlobalBatchChange(name)), name);
+  EXPECT_THROW(ParseGlobalBatchChange("square"), std::invalid_argument);
+  // 8 -> 2 windows per step: linear lr x 1/4, sqrt x 1/2, keep and refuse x 1.
+  EXPECT_DOUBLE_EQ(GlobalBatchLrFactor(GlobalBatchChange::kLinear, 8, 2), 0.25);
+  EXPECT_DOUBLE_EQ(GlobalBatchLrFactor(GlobalBatchChange::kSqrt, 8, 2), 0.5);
+  EXPECT_DOUBLE_EQ(GlobalBatchLrFactor(GlobalBatchChange::kSqrt, 2, 8), 2.0);
+  EXPECT_DOUBLE_EQ(GlobalBatchLrFactor(GlobalBatchChange::kKeep, 8, 2), 1.0);
+  EXPECT_DOUBLE_EQ(GlobalBatchLrFactor(GlobalBatchChange::kRefuse, 8, 2), 1.0);
+  EXPECT_THROW(GlobalBatchLrFactor(GlobalBatchChange::kLinear, 0, 2), std::invalid_argument);
+}
+
 TEST(TrainOptionsTest, AugmentationOptionsPresetsAndJson) {
   const auto official = TrainOptions::Preset("official").augment;
   EXPECT_TRUE(official.scale_crop);

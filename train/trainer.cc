@@ -16,6 +16,7 @@
 #include <limits>
 #include <numeric>
 #include <random>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 
@@ -322,8 +323,17 @@ Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::sha
                                                  comm_);
   sampler_ = std::make_unique<pipeline::DistributedSampler>(train_->size(), comm_.rank(), comm_.world(),
                                                             options_.seed, options_.shuffle);
-  steps_per_epoch_ = sampler_->StepsPerEpoch(options_.batch);
-  if (!resume_dir.empty()) LoadCheckpoint(resume_dir);
+  global_batch_.world = comm_.world();
+  global_batch_.batch = options_.batch;
+  global_batch_.accumulate = std::max(1, options_.accumulate);
+  if (!resume_dir.empty()) LoadCheckpoint(resume_dir);  // may resolve accumulate (auto) differently
+  steps_per_epoch_ = pipeline::StepsLeftInEpoch(train_->size(), 0, global_batch_.size());
+  // Steps done + steps left at this run's global batch (the same as epochs x steps per epoch unless a
+  // resume changed the global batch mid-run).
+  total_steps_ = global_step_;
+  if (epoch_ < options_.epochs)
+    total_steps_ += pipeline::StepsLeftInEpoch(train_->size(), epoch_position_, global_batch_.size()) +
+                    static_cast<int64_t>(options_.epochs - epoch_ - 1) * steps_per_epoch_;
   if (comm_.is_root()) {
     // An unwritable --out must fail here, before any step, naming the path and the cause (the caller
     // aborts every rank). Temp dirs of checkpoints a killed run did not finish are removed (one
@@ -360,19 +370,65 @@ void Trainer::LoadCheckpoint(const std::string& dir) {
   const json s = ReadJson(state_path);
   try {
     epoch_ = s.at("epoch").get<int>();
-    step_in_epoch_ = s.at("step_in_epoch").get<int64_t>();
     global_step_ = s.at("global_step").get<int64_t>();
     skipped_steps_ = s.at("skipped_steps").get<int64_t>();
-    const int world = s.at("world").get<int>();
-    const int batch = s.at("batch").get<int>();
+    pipeline::GlobalBatch saved;
+    saved.world = s.at("world").get<int>();
+    saved.batch = s.at("batch").get<int>();
+    saved.accumulate = s.value("accumulate", int64_t{1});  // keys added with issue 17
+    // Before issue 17 the state was the step of the epoch at a fixed global batch.
+    epoch_position_ = s.contains("epoch_position") ? s.at("epoch_position").get<int64_t>()
+                                                   : s.at("step_in_epoch").get<int64_t>() * saved.size() /
+                                                         saved.accumulate;
+    lr_scale_ = s.value("lr_scale", 1.0);
     const int64_t windows = s.at("sampler").at("dataset_size").get<int64_t>();
-    if (world != comm_.world() || batch != options_.batch || windows != train_->size())
-      LOG(WARNING) << state_path << ": written with world " << world << ", batch " << batch << ", " << windows
-                   << " windows; now " << comm_.world() << ", " << options_.batch << ", " << train_->size()
+    if (windows != train_->size())
+      LOG(WARNING) << state_path << ": written for " << windows << " training windows, now " << train_->size()
                    << ": the data order will differ from an uninterrupted run";
-    if (step_in_epoch_ >= steps_per_epoch_) {
+    // The global batch: kept by accumulation (auto) or refused, unless a learning-rate rule is named.
+    const int64_t per_pass = static_cast<int64_t>(comm_.world()) * options_.batch;
+    if (options_.accumulate == 0)
+      global_batch_.accumulate = saved.size() % per_pass == 0 ? std::max<int64_t>(1, saved.size() / per_pass) : 1;
+    const auto describe = [](const pipeline::GlobalBatch& g) {
+      return std::to_string(g.size()) + " (world " + std::to_string(g.world) + " x batch " + std::to_string(g.batch) +
+             " x accumulate " + std::to_string(g.accumulate) + ")";
+    };
+    double factor = 1.0;
+    if (global_batch_.size() != saved.size()) {
+      if (options_.global_batch_change == GlobalBatchChange::kRefuse)
+        throw std::runtime_error(
+            state_path + ": the checkpoint's global batch is " + describe(saved) + " but this run's would be " +
+            describe(global_batch_) + "; keep it with --accumulate or --batch, or change it with "
+            "--global-batch-change linear|sqrt|keep (the learning-rate rule)");
+      factor = GlobalBatchLrFactor(options_.global_batch_change, saved.size(), global_batch_.size());
+      lr_scale_ *= factor;
+    }
+    if (saved.world != global_batch_.world || saved.batch != global_batch_.batch ||
+        saved.accumulate != global_batch_.accumulate) {
+      if (comm_.is_root()) {
+        LOG(INFO) << "elastic resume: global batch " << describe(saved) << " -> " << describe(global_batch_)
+                  << (factor != 1.0 ? ", learning rate x " + std::to_string(factor) + " (" +
+                                          ToString(options_.global_batch_change) + ")"
+                                    : std::string())
+                  << "; continuing epoch " << epoch_ + 1 << " at window " << epoch_position_ << " of "
+                  << train_->size();
+        pending_events_.push_back({{"event", "elastic_resume"},
+                                   {"step", global_step_},
+                                   {"from", {{"world", saved.world}, {"batch", saved.batch},
+                                             {"accumulate", saved.accumulate}, {"global_batch", saved.size()}}},
+                                   {"to", {{"world", global_batch_.world}, {"batch", global_batch_.batch},
+                                           {"accumulate", global_batch_.accumulate},
+                                           {"global_batch", global_batch_.size()}}},
+                                   {"rule", ToString(options_.global_batch_change)},
+                                   {"lr_factor", factor},
+                                   {"lr_scale", lr_scale_},
+                                   {"epoch", epoch_},
+                                   {"epoch_position", epoch_position_}});
+      }
+    }
+    if (epoch_position_ >= train_->size()) {
       ++epoch_;
-      step_in_epoch_ = 0;
+      epoch_position_ = 0;
     }
     auto gen = at::detail::getDefaultCPUGenerator();
     std::lock_guard<std::mutex> lock(gen.mutex());
@@ -393,69 +449,118 @@ torch::Tensor Trainer::FlatState() const {
   return torch::cat(parts);
 }
 
-TrainBatch Trainer::NextBatch() {
-  // The queue serves the steps of one epoch in order; anything else (a new epoch, a resumed position)
-  // starts a new one at the current position. Batches depend only on (seed, epoch, step), so
-  // prefetching never changes what a step sees.
-  if (!prefetch_ || prefetch_epoch_ != epoch_ || prefetch_next_step_ != step_in_epoch_) {
+TrainBatch Trainer::NextBatch(int64_t micro) {
+  // The queue serves the micro-batches of one epoch in order; anything else (a new epoch, a resumed
+  // position) starts a new one at the current position. Batches depend only on (seed, epoch, epoch
+  // position, global batch, rank), so prefetching never changes what a step sees.
+  if (!prefetch_ || prefetch_epoch_ != epoch_ || prefetch_next_position_ != epoch_position_ ||
+      prefetch_next_micro_ != micro) {
+    TORCH_CHECK(micro == 0, "NextBatch: micro-batch ", micro, " requested before micro-batch 0 of its step");
     prefetch_.reset();
     pipeline::DistributedSampler sampler = *sampler_;
     sampler.SetEpoch(epoch_);
-    const int64_t first = step_in_epoch_, batch = options_.batch;
-    const int epoch = epoch_;
+    const int64_t first = epoch_position_;
+    const pipeline::GlobalBatch g = global_batch_;
+    const int rank = comm_.rank(), epoch = epoch_;
     const uint64_t seed = options_.seed;
     const pipeline::AugmentOptions augment = options_.augment;
     std::shared_ptr<const WindowSource> source = train_;
+    const int64_t steps = pipeline::StepsLeftInEpoch(train_->size(), first, g.size());
     prefetch_ = std::make_unique<pipeline::PrefetchQueue<TrainBatch>>(
-        [sampler, first, batch, source, epoch, seed, augment](int64_t k) {
+        [sampler, first, g, rank, source, epoch, seed, augment](int64_t k) {
           std::vector<TrainWindow> windows;
-          for (int64_t index : sampler.BatchIndices(first + k, batch))
+          for (int64_t index : sampler.MicroBatchIndices(first + (k / g.accumulate) * g.size(), g, rank, k % g.accumulate))
             windows.push_back(AugmentWindow(source->Get(index), augment, seed, epoch, index));
           return MakeBatch(windows);
         },
-        steps_per_epoch_ - first, /*capacity=*/2);
+        steps * g.accumulate, /*capacity=*/2);
     prefetch_epoch_ = epoch_;
-    prefetch_next_step_ = step_in_epoch_;
+    prefetch_next_position_ = epoch_position_;
+    prefetch_next_micro_ = 0;
   }
   auto next = prefetch_->Next();
-  TORCH_CHECK(next.has_value(), "the prefetch queue ended before step ", step_in_epoch_, " of epoch ", epoch_);
-  ++prefetch_next_step_;
+  TORCH_CHECK(next.has_value(), "the prefetch queue ended before window ", epoch_position_, " of epoch ", epoch_);
+  if (++prefetch_next_micro_ == global_batch_.accumulate) {
+    prefetch_next_micro_ = 0;
+    prefetch_next_position_ += global_batch_.size();
+  }
   return std::move(*next);
 }
 
 Trainer::StepLog Trainer::Step() {
   const double t0 = Now();
-  const TrainBatch batch = NextBatch();
-
+  const int64_t accumulate = global_batch_.accumulate;
   LossOptions lo = options_.loss;
   lo.reprojection.multi_view = MultiViewNow();
   optimizer_->zero_grad();
   sync_->SaveBuffers();  // a skipped step must not keep BN statistics from its (non-finite) forward
+  // Gradient accumulation as `accumulate` ranks would compute it: every micro-batch's forward starts
+  // from the step's buffers (BN running statistics), which end as the mean of the micro-batches'
+  // updates; the gradients are summed by backward and divided by `accumulate` below.
+  std::vector<torch::Tensor> buffers, step_buffers, buffer_sum;
+  if (accumulate > 1) {
+    for (auto* m : {static_cast<torch::nn::Module*>(depth_.get()), static_cast<torch::nn::Module*>(pose_.get())})
+      for (auto& b : m->buffers(true)) buffers.push_back(b);
+    for (auto& b : buffers) step_buffers.push_back(b.clone());
+  }
   const bool inject_nan = fault::InjectNanAt(global_step_ + 1, comm_.rank());  // test hook (fault_hooks.h)
-  TrainBatch poisoned;
-  if (inject_nan && fault::NanWhere() == "input") {
-    poisoned = batch;
-    poisoned.images = batch.images.clone();
-    poisoned.images.view({-1})[0] = std::numeric_limits<float>::quiet_NaN();
+  bool local_bad = false;
+  std::vector<double> scalars(TermNames().size(), 0.0);
+  std::set<std::string> present;
+  for (int64_t micro = 0; micro < accumulate; ++micro) {
+    const TrainBatch batch = NextBatch(micro);
+    if (micro > 0) {
+      torch::NoGradGuard no_grad;
+      for (size_t k = 0; k < buffers.size(); ++k) buffers[k].copy_(step_buffers[k]);
+    }
+    TrainBatch poisoned;
+    const bool poison_here = inject_nan && micro == 0;
+    if (poison_here && fault::NanWhere() == "input") {
+      poisoned = batch;
+      poisoned.images = batch.images.clone();
+      poisoned.images.view({-1})[0] = std::numeric_limits<float>::quiet_NaN();
+    }
+    LossTerms terms = TrainingLoss(depth_, pose_, poisoned.images.defined() ? poisoned : batch, lo,
+                                   model_config_.rotation);
+    if (poison_here && !poisoned.images.defined())
+      terms.total = terms.total * std::numeric_limits<float>::quiet_NaN();
+    const bool bad = !std::isfinite(terms.total.item<double>());
+    local_bad = local_bad || bad;
+    if (!bad) terms.total.backward();
+    for (size_t k = 0; k < TermNames().size(); ++k) {
+      const auto it = terms.terms.find(TermNames()[k]);
+      if (it == terms.terms.end()) continue;
+      present.insert(TermNames()[k]);
+      scalars[k] += it->second.item<double>() / static_cast<double>(accumulate);
+    }
+    if (accumulate > 1) {
+      torch::NoGradGuard no_grad;
+      size_t f = 0;
+      for (const auto& b : buffers) {
+        if (!b.is_floating_point()) continue;
+        if (micro == 0) buffer_sum.push_back(b.clone());
+        else buffer_sum[f].add_(b);
+        ++f;
+      }
+    }
   }
-  LossTerms terms = TrainingLoss(depth_, pose_, poisoned.images.defined() ? poisoned : batch, lo,
-                                 model_config_.rotation);
-  if (inject_nan && !poisoned.images.defined()) terms.total = terms.total * std::numeric_limits<float>::quiet_NaN();
-  const bool local_bad = !std::isfinite(terms.total.item<double>());
-  if (!local_bad) terms.total.backward();
+  if (accumulate > 1) {
+    torch::NoGradGuard no_grad;
+    size_t f = 0;
+    for (size_t k = 0; k < buffers.size(); ++k)
+      if (buffers[k].is_floating_point()) buffers[k].copy_(buffer_sum[f++].div_(static_cast<double>(accumulate)));
+    for (auto& group : optimizer_->param_groups())
+      for (auto& p : group.params())
+        if (p.grad().defined()) p.grad().div_(static_cast<double>(accumulate));
+  }
   fault::PausePoint("train-step:" + std::to_string(global_step_ + 1), comm_.rank());
-  std::vector<double> scalars;
-  for (const auto& name : TermNames()) {
-    const auto it = terms.terms.find(name);
-    scalars.push_back(it == terms.terms.end() ? 0.0 : it->second.item<double>());
-  }
   const bool ckpt_due = comm_.is_root() && options_.ckpt_minutes > 0 &&
                         Now() - last_ckpt_time_ >= 60.0 * options_.ckpt_minutes;
   fault::MarkPoint("pre-sync:" + std::to_string(global_step_ + 1), comm_.rank());
   const auto r = sync_->Synchronize(scalars, local_bad, StopRequested(), ckpt_due);
   fault::SignalPoint("after-sync:" + std::to_string(global_step_ + 1), comm_.rank());
   if (!r.skip) {
-    current_lr_ = ScheduledLr(options_.lr, options_.lr_schedule, options_.warmup_steps, options_.lr_min_factor,
+    current_lr_ = ScheduledLr(options_.lr * lr_scale_, options_.lr_schedule, options_.warmup_steps, options_.lr_min_factor,
                               global_step_, TotalSteps());
     for (auto& group : optimizer_->param_groups())
       static_cast<torch::optim::AdamOptions&>(group.options()).lr(current_lr_);
@@ -468,15 +573,20 @@ Trainer::StepLog Trainer::Step() {
   }
   StepLog log;
   log.epoch = epoch_;
+  if (options_.log_windows && comm_.is_root()) {
+    sampler_->SetEpoch(epoch_);
+    log.windows = sampler_->GlobalStepIndices(epoch_position_, global_batch_);
+  }
   ++global_step_;
-  if (++step_in_epoch_ >= steps_per_epoch_) {
+  epoch_position_ += global_batch_.size();
+  if (epoch_position_ >= train_->size()) {
     ++epoch_;
-    step_in_epoch_ = 0;
+    epoch_position_ = 0;
   }
   log.step = global_step_;
   log.skipped = r.skip;
   for (size_t k = 0; k < TermNames().size(); ++k)
-    if (terms.terms.count(TermNames()[k])) log.terms[TermNames()[k]] = r.scalars[k];
+    if (present.count(TermNames()[k])) log.terms[TermNames()[k]] = r.scalars[k];
   log.step_seconds = Now() - t0;
   log.allreduce_seconds = r.allreduce_seconds;
   // Every rank stops after this step exactly when one rank had the signal before the allreduce. A
@@ -499,8 +609,11 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
                {"allreduce_time", log.allreduce_seconds},
                {"frames_per_s", frames_per_s},
                {"world", comm_.world()},
+               {"global_batch", global_batch_.size()},
                {"multi_view", log.epoch >= options_.consecutive_epochs}};
+  if (global_batch_.accumulate > 1) line["accumulate"] = global_batch_.accumulate;
   for (const auto& [k, v] : log.terms) line["loss"][k] = v;
+  if (!log.windows.empty()) line["windows"] = log.windows;
   last_metrics_ = line;
   files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), line.dump());
   if (options_.quiet || options_.log_every == 0 || log.step % options_.log_every != 0) return;
@@ -545,14 +658,19 @@ std::string Trainer::SaveCheckpoint(CheckpointOrder order) {
       fault::PausePoint("ckpt-write");  // test hook: killed here, nothing under the final name yet
       json state;
       state["epoch"] = epoch_;
-      state["step_in_epoch"] = step_in_epoch_;
+      // The epoch's position (windows consumed) is the state; step_in_epoch for readers of older files.
+      state["epoch_position"] = epoch_position_;
+      state["step_in_epoch"] = epoch_position_ / global_batch_.size();
       state["global_step"] = global_step_;
       state["skipped_steps"] = skipped_steps_;
       state["world"] = comm_.world();
       state["batch"] = options_.batch;
+      state["accumulate"] = global_batch_.accumulate;
+      state["global_batch"] = global_batch_.size();
+      state["lr_scale"] = lr_scale_;
       state["sampler"] = {{"dataset_size", train_->size()},
                           {"epoch", epoch_},
-                          {"position", step_in_epoch_ * options_.batch},
+                          {"position", epoch_position_},
                           {"world", comm_.world()},
                           {"steps_per_epoch", steps_per_epoch_},
                           {"seed", options_.seed},
@@ -576,8 +694,7 @@ std::string Trainer::SaveCheckpoint(CheckpointOrder order) {
 }
 
 int64_t Trainer::TotalSteps() const {
-  const int64_t all = static_cast<int64_t>(options_.epochs) * steps_per_epoch_;
-  return options_.max_steps > 0 ? std::min<int64_t>(options_.max_steps, all) : all;
+  return options_.max_steps > 0 ? std::min<int64_t>(options_.max_steps, total_steps_) : total_steps_;
 }
 
 Trainer::Summary Trainer::Run() {
@@ -598,8 +715,10 @@ Trainer::Summary Trainer::Run() {
     console::PrintProgressLine(s.str());
   }
   run_start_step_ = global_step_;
-  const int64_t frames_per_step =
-      static_cast<int64_t>(comm_.world()) * options_.batch * window_frames_;
+  if (comm_.is_root())
+    for (const auto& event : pending_events_) LogEvent(event);  // e.g. elastic_resume (LoadCheckpoint)
+  pending_events_.clear();
+  const int64_t frames_per_step = global_batch_.size() * window_frames_;
   bool saved_now = false;
   while (global_step_ < total_steps && epoch_ < options_.epochs) {
     const StepLog log = Step();

@@ -10,6 +10,17 @@
 // Determinism: the window order is a pure function of (seed, epoch), a window's augmentation of (seed,
 // epoch, window index) (AugmentWindow); steps run in a fixed order on
 // fixed thread counts, so 2K steps straight == K steps + checkpoint + --resume + K steps, bit for bit.
+//
+// Elastic resume: the state of an epoch is its position (windows consumed, pipeline/sampler.h), and a
+// step reads the next G = world x batch x accumulate windows of the epoch's permutation. A run resumed
+// with another world size reads the rest of the epoch in its own blocks: no window of the interrupted
+// epoch is trained twice or skipped. It keeps the checkpoint's G by gradient accumulation
+// (TrainOptions::accumulate, auto by default) or per-rank batch; a different G is refused unless
+// TrainOptions::global_batch_change names a learning-rate rule. With G kept and the same per-rank
+// batch, a rank's A micro-batches are computed as A ranks would: the gradients are averaged, and
+// every micro-batch's forward starts from the step's BN running statistics, which end as the mean of
+// the micro-batches' updates (what the allreduce does across ranks). The final weights then equal an
+// uninterrupted run's up to the order of floating-point sums (tests/elastic_test.cc).
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -106,7 +117,8 @@ class Trainer {
     int64_t step = 0;  // global step after this one
     int epoch = 0;
     bool skipped = false;
-    std::map<std::string, double> terms;  // averaged over ranks
+    std::map<std::string, double> terms;  // averaged over ranks (and micro-batches)
+    std::vector<int64_t> windows;          // the global step's dataset indices (TrainOptions::log_windows)
     double step_seconds = 0, allreduce_seconds = 0;
   };
   struct Summary {
@@ -135,14 +147,20 @@ class Trainer {
   int64_t global_step() const { return global_step_; }
   int epoch() const { return epoch_; }
   const TrainOptions& options() const { return options_; }
-  // Global steps of the whole run (max_steps when set, else epochs * steps per epoch).
+  // Global steps of the whole run (max_steps when set, else epochs * steps per epoch; after a resume
+  // that changed the global batch: the steps done + the steps left at the new one).
   int64_t TotalSteps() const;
+  // World x batch x accumulate of this run (accumulate resolved: TrainOptions::accumulate).
+  pipeline::GlobalBatch global_batch() const { return global_batch_; }
   // All parameters and buffers of both nets, flattened (for bit-identity checks).
   torch::Tensor FlatState() const;
 
  private:
+  // Restores the state; resolves accumulate (auto) against the checkpoint's global batch and applies
+  // TrainOptions::global_batch_change.
   void LoadCheckpoint(const std::string& dir);
-  TrainBatch NextBatch();
+  // Micro-batch `micro` of the step at the current epoch position.
+  TrainBatch NextBatch(int64_t micro);
   void Log(const StepLog& log, double frames_per_s);
   // Appends a line {"event": ...} to metrics.jsonl (rank 0): "checkpoint" (a periodic one: reason,
   // step, checkpoint, checkpoint_seconds), "stopped" (signal, step, checkpoint, checkpoint_seconds) or
@@ -161,21 +179,25 @@ class Trainer {
   std::unique_ptr<GradientSynchronizer> sync_;
   std::vector<std::string> term_names_;
   int epoch_ = 0;
-  int64_t step_in_epoch_ = 0;
+  int64_t epoch_position_ = 0;  // windows of the epoch consumed (pipeline/sampler.h)
+  pipeline::GlobalBatch global_batch_;
+  double lr_scale_ = 1.0;       // product of the GlobalBatchLrFactor of every resume that changed G
+  int64_t total_steps_ = 0;
   int64_t global_step_ = 0;
   int64_t skipped_steps_ = 0;
   bool stop_agreed_ = false;  // the last step's allreduce: some rank had a stop signal
   bool ckpt_agreed_ = false;  // the last step's allreduce: rank 0's --ckpt-minutes timer expired
   double last_ckpt_time_ = 0;  // when the last checkpoint was written (or the run started)
   double last_ckpt_seconds_ = 0;  // how long the last SaveCheckpoint took (for metrics.jsonl)
-  int64_t steps_per_epoch_ = 0;
+  int64_t steps_per_epoch_ = 0;  // of a whole epoch at global_batch_
   int64_t window_frames_ = 0;  // frames per training window (for frames/s)
   std::unique_ptr<pipeline::DistributedSampler> sampler_;
-  // Batches of the current epoch from prefetch_first_step_ on, built on a background thread.
+  // Micro-batches of the current epoch from a position on, built on a background thread.
   std::unique_ptr<pipeline::PrefetchQueue<TrainBatch>> prefetch_;
   int prefetch_epoch_ = -1;
-  int64_t prefetch_next_step_ = -1;
+  int64_t prefetch_next_position_ = -1, prefetch_next_micro_ = -1;
   nlohmann::json last_metrics_;
+  std::vector<nlohmann::json> pending_events_;  // metrics.jsonl events found before the out dir exists
   double run_start_ = 0;
   double current_lr_ = 0;
   int64_t run_start_step_ = 0;
