@@ -20,6 +20,7 @@ add_library(rdvo_fuzz_parsers STATIC
   ${CMAKE_SOURCE_DIR}/common/atomic_file.cc
   ${CMAKE_SOURCE_DIR}/preprocess/calib.cc
   ${CMAKE_SOURCE_DIR}/preprocess/kitti_raw.cc
+  ${CMAKE_SOURCE_DIR}/preprocess/hdf5_access.cc
   ${CMAKE_SOURCE_DIR}/preprocess/manifest.cc
   ${CMAKE_SOURCE_DIR}/preprocess/shard.cc
   ${CMAKE_SOURCE_DIR}/geometry/pose_io.cc

@@ -2,6 +2,7 @@
 #include "preprocess/shard.h"
 
 #include "common/atomic_file.h"
+#include "preprocess/hdf5_access.h"
 #include <hdf5.h>
 #include <unistd.h>
 
@@ -58,27 +59,6 @@ void SilenceHdf5() {
     return true;
   }();
   (void)done;
-}
-
-// The operating-system cause HDF5 recorded on its error stack (its sec2 driver logs "errno = 28, error
-// message = 'No space left on device'"), as " (No space left on device)", or "" when there is none.
-std::string Hdf5OsCause() {
-  std::string cause;
-  H5Ewalk2(
-      H5E_DEFAULT, H5E_WALK_UPWARD,
-      [](unsigned, const H5E_error2_t* e, void* data) -> herr_t {
-        auto* out = static_cast<std::string*>(data);
-        if (!out->empty() || !e->desc) return 0;
-        const std::string d = e->desc;
-        const std::string key = "error message = '";
-        const auto a = d.find(key);
-        if (a == std::string::npos) return 0;
-        const auto b = d.find('\'', a + key.size());
-        *out = d.substr(a + key.size(), b == std::string::npos ? std::string::npos : b - a - key.size());
-        return 0;
-      },
-      &cause);
-  return cause.empty() ? std::string() : " (" + cause + ")";
 }
 
 Hid Check(hid_t id, const std::string& file, const std::string& what) {
@@ -367,8 +347,17 @@ ShardWriter::ShardWriter(const std::string& path, ShardWriterOptions options) : 
   impl_->options = std::move(options);
   std::lock_guard<std::mutex> lock(Hdf5Mutex());
   Hid fcpl = Check(H5Pcreate(H5P_FILE_CREATE), path, "H5Pcreate");
-  impl_->file = Check(H5Fcreate(impl_->temp_path.c_str(), H5F_ACC_TRUNC, fcpl.get(), H5P_DEFAULT), impl_->temp_path,
-                      "cannot create file");
+  Hid fapl(Hdf5FileAccess(Hdf5Access::kWrite, path));
+  const hid_t file = H5Fcreate(impl_->temp_path.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get());
+  if (file < 0) {
+    const std::string why = Hdf5OpenFailure("cannot create file");
+    // HDF5 creates the file before it locks it: a refused lock leaves it behind, and the destructor that
+    // would remove it does not run for a constructor that throws.
+    std::error_code ec;
+    fs::remove(impl_->temp_path, ec);
+    throw std::runtime_error(impl_->temp_path + ": HDF5 error: " + why);
+  }
+  impl_->file = Hid(file);
   impl_->summary.path = path;
 }
 
@@ -565,9 +554,14 @@ ShardReader::ShardReader(const std::string& path, bool verify_checksums) : impl_
   std::lock_guard<std::mutex> lock(Hdf5Mutex());
   if (H5Fis_hdf5(path.c_str()) <= 0)
     throw std::runtime_error(path + ": not an HDF5 file (no HDF5 signature: truncated, or not a shard)");
+  // Read-only, without a file lock (hdf5_access.h): shards are read on file systems that have none.
   // HDF5 refuses a file shorter than its stored end-of-file address, so a truncated shard stops here.
-  impl_->file = Check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path,
-                      "cannot open file (truncated or corrupt shard; re-run rdvo preprocess)");
+  Hid fapl(Hdf5FileAccess(Hdf5Access::kRead, path));
+  const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, fapl.get());
+  if (file < 0)
+    throw std::runtime_error(path + ": HDF5 error: " +
+                             Hdf5OpenFailure("cannot open file", " (truncated or corrupt shard; re-run rdvo preprocess)"));
+  impl_->file = Hid(file);
   hid_t root = impl_->file.get();
   impl_->format_version = ReadScalarAttr<int32_t>(root, "format_version", path, "/");
   if (impl_->format_version != kShardFormatVersion)

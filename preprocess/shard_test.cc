@@ -9,6 +9,7 @@
 #include <fstream>
 #include <random>
 
+#include "preprocess/hdf5_access.h"
 #include "preprocess/manifest.h"
 #include "tests/test_util.h"
 
@@ -220,7 +221,9 @@ TEST(Shard, CorruptAttributesAndShapesAreRefused) {
   auto corrupt = [&](const std::string& name, const std::function<void(hid_t group)>& edit) {
     const std::string path = (tmp / name).string();
     fs::copy_file(good, path, fs::copy_options::overwrite_existing);
-    const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    const hid_t fapl = Hdf5FileAccess(Hdf5Access::kWrite, path);
+    const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, fapl);
+    H5Pclose(fapl);
     EXPECT_GE(file, 0);
     const hid_t group = H5Gopen2(file, "drive_0000", H5P_DEFAULT);
     edit(group);
