@@ -8,6 +8,10 @@
 #   RDVO_PREPROCESS_ARGS  the input flags, e.g. "--kitti-raw /data/kitti_raw --camera both"
 #   RDVO_OUT              output folder (shards + manifest.json)
 #   RDVO_STAGE            "array" (default) or "merge"
+#   HDF5_USE_FILE_LOCKING FALSE where RDVO_OUT's file system refuses file locks (NFS without lockd, Cray
+#                         DVS): the shard writer takes HDF5's lock where it can, skips it where flock() is
+#                         not implemented (Lustre without flock), and otherwise stops with an error that
+#                         says to set this (preprocess/hdf5_access.h). sbatch passes it on from your shell.
 #SBATCH --job-name=rdvo-preprocess
 #SBATCH --cpus-per-task=2
 #SBATCH --output=rdvo-preprocess-%A_%a.out
