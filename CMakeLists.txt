@@ -163,6 +163,7 @@ add_subdirectory(eval)
 add_subdirectory(train)
 add_subdirectory(apps)
 add_subdirectory(tests)
+add_subdirectory(cluster)
 add_subdirectory(bench)
 
 # Tests that run the `rdvo` binary (testing::RdvoBin) build it first: without it they would only skip.

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # End-to-end test of the sbatch files on a real single-node Slurm (slurm-wlm + munge on localhost):
 #  1. rdvo synth → preprocess.sbatch as a 2-task job array + the merge step (afterok) → manifest.json;
-#  2. train.sbatch with 2 ranks → checkpoint; then a preemption: SIGTERM to the batch shell makes the
+#  2. train.sbatch with 2 ranks (--nodes=1 --ntasks-per-node=2, each bound to a core) → checkpoint; then a preemption: SIGTERM to the batch shell makes the
 #     ranks checkpoint and the job requeue itself, and the requeued run resumes to the final step.
 # Usage: cluster/slurm_test.sh RDVO_BIN [BUDGET_S]   (exit 77 = skipped: Slurm not installed)
 # Every wait shares one deadline, BUDGET_S seconds from the start (default 600 times
@@ -54,7 +54,7 @@ echo "ok: manifest with $n_shards shards"
 
 export RDVO_DATA=$work/shards RDVO_OUT=$work/run
 export RDVO_TRAIN_ARGS="--config tiny --mode supervised --max-steps 400 --epochs 1000 --ckpt-every 5"
-train_id=$(sbatch --parsable --chdir "$work" "$here/slurm/train.sbatch")
+train_id=$(sbatch --parsable --chdir "$work" --nodes=1 --ntasks-per-node=2 "$here/slurm/train.sbatch")
 # Preempt once the first periodic checkpoint exists (well before step 400).
 until [ -f "$work/run/latest" ]; do
   check_deadline "no checkpoint of job $train_id" rdvo-train-*.out
@@ -64,6 +64,10 @@ scancel --batch --signal=TERM "$train_id"
 wait_job "$train_id"
 cat rdvo-train-*.out
 grep -q "preempted; checkpoint written, requeueing" rdvo-train-*.out || { echo "FAIL: the job did not requeue on SIGTERM"; exit 1; }
+# The layout as launched under Slurm: 2 ranks on the node, each bound to a core of its own.
+grep -q "launch: mpirun -np 2 --map-by ppr:2:node:PE=1 --bind-to core" rdvo-train-*.out ||
+  { echo "FAIL: train.sbatch did not launch 2 ranks bound per core (see the log above)"; exit 1; }
+grep -q "MCW rank 1 bound to" rdvo-train-*.out || { echo "FAIL: mpirun reported no binding for rank 1"; exit 1; }
 ckpt=$work/run/$(cat "$work/run/latest")
 step=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["global_step"])' "$ckpt/trainer_state.json")
 [ "$step" = 400 ] || { echo "FAIL: final checkpoint at step $step, expected 400"; exit 1; }
