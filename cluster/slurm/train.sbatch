@@ -14,7 +14,10 @@
 # every rank to its own C cores (it refuses to start rather than share a core); srun binds with
 # --cpu-bind=cores. With an uneven --ntasks (no --ntasks-per-node), mpirun follows Slurm's slots
 # (--map-by slot:PE=C). Slurm counts CPUs as hardware threads where SMT is on: add --hint=nomultithread
-# there, so that C counts cores. The training's global batch is R ranks x the per-rank --batch.
+# there, so that C counts cores. The training's global batch is R ranks x the per-rank --batch x
+# --accumulate. A requeued job that comes back with another node count resumes elastically: the rest of
+# the epoch, no window twice, the checkpoint's global batch kept by gradient accumulation (README.md,
+# "Elastic resume").
 #
 # Worked example, 4 nodes of 2 sockets x 16 cores:
 #   #SBATCH --nodes=4
