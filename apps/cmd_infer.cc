@@ -19,6 +19,14 @@ DEFINE_bool(npy, false, "Also write float32 depth (metres) as out/npy/<frame>.np
 DEFINE_bool(preview, true, "Write colour-mapped inverse-depth previews to out/preview/");
 DEFINE_int64(max_frames, 0, "Stop after this many frames (0 = all)");
 DEFINE_int32(drive, 0, "Drive of a shard --input to stream");
+DEFINE_double(fov, 0, "Horizontal field of view in degrees of a camera without --calib (0 = the source's K, "
+              "else 81.4, KITTI's, with a warning); stated in infer.json");
+DEFINE_int32(every, 0, "Keep every N-th source frame (0 = auto: round(fps / 10) for videos above 15 fps, else all)");
+DEFINE_double(camera_height, 0, "Metres from the camera to the road: metric depth and trajectory from the ground "
+              "plane in the predicted depth (0 = off); per-frame scales in out/scale.txt");
+DEFINE_int32(scale_window, 10, "With --camera-height: frames of the causal median of the per-frame scales");
+DEFINE_double(ground_min_inlier_ratio, 0.3, "With --camera-height: a frame's ground-plane fit counts when the plane "
+              "holds this share of the lower image region's points (lower it for roads full of cars)");
 DECLARE_string(checkpoint);  // --checkpoint DIR (defined once in the binary)
 DECLARE_string(out);         // --out DIR (defined once in the binary)
 
@@ -39,6 +47,11 @@ int Run(int argc, char** argv) {
     o.write_preview = FLAGS_preview;
     o.max_frames = FLAGS_max_frames;
     o.shard_drive = FLAGS_drive;
+    o.fov_deg = FLAGS_fov;
+    o.every = FLAGS_every;
+    o.camera_height = FLAGS_camera_height;
+    o.scale_window = FLAGS_scale_window;
+    o.ground_min_inlier_ratio = FLAGS_ground_min_inlier_ratio;
     const auto s = rdvo::eval::RunInference(o);
     std::printf("%lld frames in %.2f s: %.2f frames/s (network only)\nwrote %s/{depth,preview%s}/, "
                 "poses_kitti.txt, poses_tum.txt, infer.json\n",
@@ -55,5 +68,6 @@ int Run(int argc, char** argv) {
 
 RDVO_REGISTER_COMMAND("infer", "Stream a video or image folder through the nets: depth PNGs + trajectory",
                       "rdvo infer --checkpoint CKPT --input DIR|VIDEO|SHARD --out DIR [--calib FILE] "
-                      "[--context N | --reset-every N] [--npy]",
+                      "[--context N | --reset-every N] [--npy] "
+                      "[--fov DEG] [--every N] [--camera-height M]",
                       Run);

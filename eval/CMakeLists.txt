@@ -25,6 +25,8 @@ if(TARGET rdvo_model AND TARGET rdvo_pipeline AND TARGET rdvo_preprocess AND EXI
     rdvo_add_test(eval_infer_test SOURCES infer_test.cc TORCH LIBS rdvo_infer LABELS eval TIMEOUT 300)
   endif()
   rdvo_add_test(eval_eigen_split_test SOURCES eigen_split_test.cc TORCH LIBS rdvo_infer LABELS eval TIMEOUT 300)
+  # The ground-plane scale against ground truth: KITTI LiDAR (../shared/data) and rdvo synth's exact depth.
+  rdvo_add_test(eval_metric_scale_test SOURCES metric_scale_test.cc TORCH LIBS rdvo_infer LABELS eval TIMEOUT 120)
   # End-to-end through the `rdvo` binary (tests/test_util.h RdvoBin): eval-depth (folders and --split eigen),
   # eval-odom and infer, checked against the libraries on the same inputs.
   rdvo_add_test(eval_cli_test SOURCES cli_test.cc TORCH LIBS rdvo_infer LABELS eval TIMEOUT 600)

@@ -3,6 +3,8 @@
 // inputs (mismatched lengths, missing files, NaNs, empty inputs) exit non-zero with one message naming
 // the file.
 #include <gtest/gtest.h>
+
+#include <Eigen/LU>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
@@ -250,6 +252,125 @@ TEST_F(EvalCli, InferOnAVideoFileEqualsInferOnItsFrames) {
         EXPECT_LT(own, mean_rel(video_depth[f], original_depth[g])) << f << " vs " << g;
       }
   }
+}
+
+// The user's own video (issue 18): 30 fps, no calibration. `rdvo infer` keeps every 3rd frame (about
+// KITTI's 10 fps: the same frames, decoded identically, as --every 3 on a 10 fps copy of the clip), assumes
+// KITTI's field of view with a warning, and states both in infer.json; --fov sets K from the given field
+// of view. --camera-height writes metric depth = the network's depth x the scale in scale.txt, and the
+// trajectory's steps scaled by the same per-frame factors.
+TEST_F(EvalCli, InferOnAHighFrameRateVideoWithoutCalibration) {
+  const fs::path ckpt = MakeCheckpoint();
+  preprocess::SynthOptions so;
+  so.frames = 12;
+  so.height = 64;
+  so.width = 208;
+  const preprocess::SynthScene scene(so, 5);
+  const fs::path fast = tmp_ / "fast.avi", slow = tmp_ / "slow.avi";
+  for (const auto& [path, fps] : {std::pair<fs::path, double>{fast, 30.0}, {slow, 10.0}}) {
+    cv::VideoWriter writer(path.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps, cv::Size(208, 64));
+    ASSERT_TRUE(writer.isOpened()) << "no MJPG .avi writer in this OpenCV";
+    for (int f = 0; f < 12; ++f) {
+      cv::Mat rgb, bgr;
+      scene.Render(f, &rgb, nullptr);
+      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+      writer.write(bgr);
+    }
+  }
+  auto infer = [&](const fs::path& input, const fs::path& out, const std::string& extra) {
+    const CommandResult r = RunCommand(RdvoBin() + " infer --threads 1 --npy --checkpoint " + Q(ckpt) + " --input " +
+                                       Q(input) + " --out " + Q(out) + " " + extra);
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    return r.output;
+  };
+  auto info_of = [](const fs::path& out) {
+    std::ifstream in(out / "infer.json");
+    nlohmann::json j;
+    in >> j;
+    return j;
+  };
+  const std::string log = infer(fast, tmp_ / "auto", "");
+  EXPECT_NE(log.find("runs at 30 fps; keeping every 3-th frame"), std::string::npos) << log;
+  EXPECT_NE(log.find("no --calib: assuming a horizontal field of view of 81.4 degrees"), std::string::npos) << log;
+  EXPECT_NE(log.find("4 frames"), std::string::npos) << log;
+  infer(slow, tmp_ / "every3", "--every 3");
+  const nlohmann::json a = info_of(tmp_ / "auto"), b = info_of(tmp_ / "every3");
+  EXPECT_EQ(a["frame_rate"]["every"], 3);
+  EXPECT_EQ(a["frame_rate"]["rule"], "auto: round(fps / 10)");
+  EXPECT_DOUBLE_EQ(a["frame_rate"]["source_fps"].get<double>(), 30.0);
+  EXPECT_EQ(a["frame_rate"]["source_frames_read"], 12);
+  EXPECT_EQ(a["frame_rate"]["frames_kept"], 4);
+  EXPECT_EQ(b["frame_rate"]["rule"], "--every");
+  EXPECT_EQ(a["camera"]["K_from"], "default_fov");
+  EXPECT_EQ(a["camera"]["assumed"], true);
+  // K at the network resolution (104 x 32) of an 81.4 degree camera at 208 x 64: fx = fy = 104 / tan(40.7 deg) / 2.
+  const double f_src = 104.0 / std::tan(40.7 * M_PI / 180.0);
+  ASSERT_EQ(a["K"].size(), 4u);
+  EXPECT_NEAR(a["K"][0].get<double>(), f_src * 0.5, 1e-6);
+  EXPECT_NEAR(a["K"][1].get<double>(), f_src * 0.5, 1e-6);
+  // Kept frames 0, 3, 6, 9 keep their source numbers; the same pixels as --every 3 on the 10 fps clip.
+  for (int f : {0, 3, 6, 9}) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06d", f);
+    const cv::Mat x = ReadDepthFile((tmp_ / "auto" / "npy" / (std::string(name) + ".npy")).string());
+    const cv::Mat y = ReadDepthFile((tmp_ / "every3" / "npy" / (std::string(name) + ".npy")).string());
+    EXPECT_EQ(cv::norm(x, y, cv::NORM_INF), 0.0) << name;
+  }
+  for (int f : {1, 2, 4})
+    EXPECT_FALSE(fs::exists(tmp_ / "auto" / "depth" / ("00000" + std::to_string(f) + ".png"))) << f;
+  EXPECT_EQ(geometry::ReadPoseFile((tmp_ / "auto" / "poses_kitti.txt").string()).T_world_cam.size(), 4u);
+
+  // --fov: K from the stated field of view; --every 1 keeps all.
+  infer(fast, tmp_ / "fov", "--fov 60 --every 1");
+  const nlohmann::json c = info_of(tmp_ / "fov");
+  EXPECT_EQ(c["camera"]["K_from"], "fov");
+  EXPECT_EQ(c["camera"]["fov_deg"], 60.0);
+  EXPECT_EQ(c["frame_rate"]["frames_kept"], 12);
+  EXPECT_NEAR(c["K"][0].get<double>(), 0.5 * 104.0 / std::tan(30.0 * M_PI / 180.0), 1e-6);
+
+  // --camera-height: depth x scale.txt's applied scale, the trajectory's steps likewise.
+  // (The untrained test net's "ground" holds ~24 % of the region: accept such fits so the scale is not 1.)
+  infer(fast, tmp_ / "metric", "--every 1 --camera-height 1.65 --scale-window 3 --ground-min-inlier-ratio 0.15");
+  const nlohmann::json m = info_of(tmp_ / "metric");
+  ASSERT_TRUE(m.contains("metric_scale"));
+  EXPECT_EQ(m["metric_scale"]["camera_height"], 1.65);
+  std::ifstream scales(tmp_ / "metric" / "scale.txt");
+  std::string line;
+  std::getline(scales, line);  // header
+  const auto plain = geometry::ReadPoseFile((tmp_ / "fov" / "poses_kitti.txt").string()).T_world_cam;
+  const auto metric = geometry::ReadPoseFile((tmp_ / "metric" / "poses_kitti.txt").string()).T_world_cam;
+  ASSERT_EQ(plain.size(), 12u);
+  ASSERT_EQ(metric.size(), 12u);
+  int frames = 0, scaled_frames = 0;
+  for (std::string row; std::getline(scales, row);) {
+    std::istringstream fields(row);
+    std::string name, per_frame, applied_text;
+    fields >> name >> per_frame >> applied_text;  // per_frame may be "nan" (no fit)
+    const double applied = std::strtod(applied_text.c_str(), nullptr);
+    ASSERT_GT(applied, 0) << row;
+    scaled_frames += applied != 1.0;
+    // The network's depth is that of the --fov 60 run at 81.4 degrees too (K does not enter the nets).
+    const cv::Mat unscaled = ReadDepthFile((tmp_ / "fov" / "npy" / (name + ".npy")).string());
+    const cv::Mat scaled = ReadDepthFile((tmp_ / "metric" / "npy" / (name + ".npy")).string());
+    EXPECT_LT(cv::norm(scaled, unscaled * applied, cv::NORM_INF), 1e-4 * cv::norm(scaled, cv::NORM_INF)) << name;
+    const int f = std::stoi(name);
+    if (f > 0) {
+      const Eigen::Matrix4d step_plain = plain[f - 1].inverse() * plain[f];
+      const Eigen::Matrix4d step_metric = metric[f - 1].inverse() * metric[f];
+      EXPECT_LT((step_metric.block<3, 1>(0, 3) - applied * step_plain.block<3, 1>(0, 3)).norm(),
+                1e-5 * (1 + step_metric.block<3, 1>(0, 3).norm()))
+          << name;
+      EXPECT_LT((step_metric.block<3, 3>(0, 0) - step_plain.block<3, 3>(0, 0)).cwiseAbs().maxCoeff(), 1e-6) << name;
+    }
+    ++frames;
+  }
+  EXPECT_EQ(frames, 12);
+  EXPECT_GT(scaled_frames, 6) << "the scaling path was not exercised";
+  // Bad combinations are refused with one message.
+  const CommandResult both = RunCommand(RdvoBin() + " infer --checkpoint " + Q(ckpt) + " --input " + Q(fast) +
+                                        " --out " + Q(tmp_ / "bad") + " --fov 60 --calib " + Q(tmp_ / "none.txt"));
+  EXPECT_NE(both.exit_code, 0);
+  EXPECT_NE(both.output.find("--fov and --calib exclude each other"), std::string::npos) << both.output;
 }
 
 // ------------------------------------------------------------------------------------ eval-depth folders

@@ -20,6 +20,7 @@
 #include "eval/depth_metrics.h"
 #include "eval/npy.h"
 #include "geometry/direct_align.h"
+#include "geometry/ground_plane.h"
 #include "geometry/pose_io.h"
 #include "geometry/se3.h"
 #include "preprocess/shard.h"
@@ -118,10 +119,14 @@ class VideoSource : public FrameSource {
     ++index_;
     return true;
   }
+  std::optional<double> FramesPerSecond() const override {
+    const double fps = cap_.get(cv::CAP_PROP_FPS);
+    return std::isfinite(fps) && fps > 0 ? std::optional<double>(fps) : std::nullopt;
+  }
 
  private:
   std::string path_;
-  cv::VideoCapture cap_;
+  mutable cv::VideoCapture cap_;
   int64_t index_ = 0;
 };
 
@@ -298,6 +303,21 @@ StreamingInference::Result StreamingInference::Step(const torch::Tensor& frame) 
   return r;
 }
 
+Eigen::Matrix3d IntrinsicsFromFov(double fov_deg, int width, int height) {
+  if (!(fov_deg > 0 && fov_deg < 180)) throw std::invalid_argument("--fov must be in (0, 180) degrees");
+  if (width < 1 || height < 1) throw std::invalid_argument("IntrinsicsFromFov: empty image");
+  const double f = 0.5 * width / std::tan(0.5 * fov_deg * 3.14159265358979323846 / 180.0);
+  Eigen::Matrix3d K;
+  K << f, 0, 0.5 * (width - 1), 0, f, 0.5 * (height - 1), 0, 0, 1;
+  return K;
+}
+
+int FrameStride(int every, double fps) {
+  if (every >= 1) return every;
+  if (fps > 15) return std::max(1, static_cast<int>(std::lround(fps / 10.0)));
+  return 1;
+}
+
 void InferOptions::Check() const {
   if (checkpoint.empty()) throw std::invalid_argument("--checkpoint is required");
   if (input.empty()) throw std::invalid_argument("--input is required");
@@ -306,6 +326,14 @@ void InferOptions::Check() const {
   if (context < 0 || context == 1) throw std::invalid_argument("--context must be 0 (unbounded) or >= 2");
   if (context > 0 && reset_every > 0) throw std::invalid_argument("--context and --reset-every exclude each other");
   if (max_frames < 0) throw std::invalid_argument("max_frames must be >= 0");
+  if (fov_deg != 0 && !(fov_deg > 0 && fov_deg < 180)) throw std::invalid_argument("--fov must be in (0, 180) degrees");
+  if (fov_deg > 0 && !calib.empty()) throw std::invalid_argument("--fov and --calib exclude each other");
+  if (every < 0) throw std::invalid_argument("--every must be >= 0 (0 = auto)");
+  if (camera_height < 0 || !std::isfinite(camera_height))
+    throw std::invalid_argument("--camera-height must be > 0 metres (0 = off)");
+  if (scale_window < 1) throw std::invalid_argument("--scale-window must be >= 1 frame");
+  if (!(ground_min_inlier_ratio > 0 && ground_min_inlier_ratio <= 1))
+    throw std::invalid_argument("--ground-min-inlier-ratio must be in (0, 1]");
 }
 
 InferSummary RunInference(const InferOptions& options) {
@@ -316,7 +344,18 @@ InferSummary RunInference(const InferOptions& options) {
   const model::ModelConfig cfg = loaded.config;
   auto source = OpenFrameSource(options.input, options.shard_drive);
   std::optional<Eigen::Matrix3d> K_src = source->K();
-  if (!options.calib.empty()) K_src = ReadCalibration(options.calib);
+  std::string K_from = K_src ? "source" : "";
+  if (!options.calib.empty()) {
+    K_src = ReadCalibration(options.calib);
+    K_from = "calib";
+  }
+  const std::optional<double> fps = source->FramesPerSecond();
+  const int stride = FrameStride(options.every, fps.value_or(0.0));
+  if (options.every == 0 && stride > 1)
+    LOG(WARNING) << "rdvo infer: " << options.input << " runs at " << *fps << " fps; keeping every " << stride
+                 << "-th frame (about KITTI's 10 fps, what the nets are trained on). --every 1 keeps all";
+  std::optional<geometry::MetricScale> metric;
+  if (options.camera_height > 0) metric.emplace(options.camera_height, options.scale_window);
 
   const fs::path out(options.out);
   fs::create_directories(out / "depth");
@@ -329,9 +368,29 @@ InferSummary RunInference(const InferOptions& options) {
   bool all_timestamps = true;
   double infer_seconds = 0;
   InputFrame frame;
+  int64_t source_index = 0, fits_ok = 0;
+  Eigen::Matrix4d T_world_scaled = Eigen::Matrix4d::Identity();
+  std::ostringstream scale_lines;
+  scale_lines.precision(9);
   while ((options.max_frames == 0 || summary.frames < options.max_frames) && source->Next(&frame)) {
+    if (source_index++ % stride != 0) continue;
     if (!src_size) {
       src_size = frame.rgb.size();
+      if (!K_src) {
+        // The user's own video: no intrinsics anywhere. A stated assumption, never a silent one.
+        K_src = IntrinsicsFromFov(options.fov_deg > 0 ? options.fov_deg : kDefaultFovDeg, src_size->width,
+                                  src_size->height);
+        K_from = options.fov_deg > 0 ? "fov" : "default_fov";
+        if (options.fov_deg == 0)
+          LOG(WARNING) << "rdvo infer: no --calib: assuming a horizontal field of view of " << kDefaultFovDeg
+                       << " degrees (KITTI's cameras). The pose refinement"
+                       << (options.camera_height > 0 ? " and the ground-plane scale" : "")
+                       << " depend on it, and the model's depth scale assumes a camera like its training data's: "
+                          "depth and trajectory scale are approximate. Give --calib FILE or --fov DEG";
+      } else if (options.fov_deg > 0) {
+        K_src = IntrinsicsFromFov(options.fov_deg, src_size->width, src_size->height);
+        K_from = "fov";
+      }
       std::optional<Eigen::Matrix3d> K_net;
       if (K_src) K_net = ScaleIntrinsics(*K_src, src_size->width, src_size->height, cfg.width, cfg.height);
       if (cfg.pose_refine() && !K_net)
@@ -349,6 +408,27 @@ InferSummary RunInference(const InferOptions& options) {
     std::memcpy(inv.data, xi.data_ptr<float>(), sizeof(float) * cfg.height * cfg.width);
     cv::Mat depth;
     cv::divide(1.0, inv, depth, CV_32F);
+    double scale = 1.0;
+    if (metric) {
+      // The ground plane in this frame's predicted depth; the scale is the causal median of the last
+      // --scale-window fits (1 until the first fit succeeds, flagged in scale.txt).
+      const Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> d(
+          depth.ptr<float>(), depth.rows, depth.cols);
+      const Eigen::Matrix3d K_net = ScaleIntrinsics(*K_src, src_size->width, src_size->height, cfg.width, cfg.height);
+      geometry::GroundPlaneOptions go;
+      go.min_inlier_ratio = options.ground_min_inlier_ratio;
+      const geometry::GroundPlaneFit fit = geometry::FitGroundPlane(d, K_net, go);
+      const double smoothed = metric->Update(fit);
+      scale = std::isfinite(smoothed) ? smoothed : 1.0;
+      scale_lines << frame.name << " " << (fit.ok ? options.camera_height / fit.height : NAN) << " " << scale << " "
+                  << fit.inliers << " " << fit.points << (std::isfinite(smoothed) ? "" : " unscaled") << "\n";
+      if (fit.ok) ++fits_ok;
+      depth *= scale;
+    }
+    // The trajectory at the frame's scale: T_world_t = T_world_{t-1} * [R, scale * t] of T_{t-1}_t.
+    Eigen::Matrix4d T_rel = r.T_prev_cur;
+    T_rel.block<3, 1>(0, 3) *= scale;
+    T_world_scaled = T_world_scaled * T_rel;
     // Per-frame outputs are renamed into place but not fsync'd (a rerun regenerates them; a sync per
     // frame would cost more than the network on a slow disk). The trajectory and infer.json are synced.
     constexpr auto kPerFrame = files::Durability::kNoSync;
@@ -360,7 +440,8 @@ InferSummary RunInference(const InferOptions& options) {
                               [&](const std::string& tmp) { return cv::imwrite(tmp, preview); }, kPerFrame);
     }
     summary.names.push_back(frame.name);
-    summary.T_world_cam.push_back(r.T_world_cam);
+    summary.T_world_cam.push_back(metric ? T_world_scaled : r.T_world_cam);
+    summary.scales.push_back(scale);
     all_timestamps = all_timestamps && frame.timestamp.has_value();
     summary.timestamps.push_back(frame.timestamp.value_or(static_cast<double>(summary.frames)));
     ++summary.frames;
@@ -393,6 +474,27 @@ InferSummary RunInference(const InferOptions& options) {
   info["timestamps_from_source"] = all_timestamps;
   info["frames_per_second"] = summary.frames_per_second;
   info["source_size"] = {src_size->width, src_size->height};
+  info["camera"] = {{"K_from", K_from},  // calib | source (shard) | fov | default_fov (assumed)
+                    {"fov_deg", K_from == "fov" ? options.fov_deg : K_from == "default_fov" ? kDefaultFovDeg : 0.0},
+                    {"assumed", K_from == "default_fov"}};
+  info["frame_rate"] = {{"source_fps", fps ? nlohmann::json(*fps) : nlohmann::json(nullptr)},
+                        {"every", stride},
+                        {"rule", options.every >= 1 ? "--every" : stride > 1 ? "auto: round(fps / 10)" : "all frames"},
+                        {"source_frames_read", source_index},
+                        {"frames_kept", summary.frames}};
+  if (metric) {
+    files::WriteFileAtomic((out / "scale.txt").string(),
+                           "# frame  per-frame scale (camera_height / fitted height)  applied scale  inliers  points\n" +
+                               scale_lines.str());
+    std::vector<double> sorted = summary.scales;
+    std::sort(sorted.begin(), sorted.end());
+    info["metric_scale"] = {{"method", "ground plane (geometry/ground_plane.h), causal median"},
+                            {"camera_height", options.camera_height},
+                            {"scale_window", options.scale_window},
+                            {"ground_min_inlier_ratio", options.ground_min_inlier_ratio},
+                            {"frames_with_a_fit", fits_ok},
+                            {"median_scale", sorted[sorted.size() / 2]}};
+  }
   files::WriteFileAtomic((out / "infer.json").string(), info.dump(2) + "\n");
   return summary;
 }

@@ -38,7 +38,20 @@ class FrameSource {
   virtual bool Next(InputFrame* frame) = 0;
   // Intrinsics at the source resolution, when the source carries them (shards).
   virtual std::optional<Eigen::Matrix3d> K() const { return std::nullopt; }
+  // The frame rate, when the source states one (videos).
+  virtual std::optional<double> FramesPerSecond() const { return std::nullopt; }
 };
+
+// Without --calib (and a source without K): the camera is assumed to have this horizontal field of view,
+// KITTI's colour cameras' (2 atan(1242 / 2 / 721.5) = 81.4 degrees), the camera rdvo's presets are
+// trained for (monodepth2 likewise assumes its KITTI intrinsics on any video).
+constexpr double kDefaultFovDeg = 81.4;
+// K at (width, height) for a horizontal field of view: square pixels, principal point at the centre
+// ((W - 1) / 2, (H - 1) / 2: pixel centres at integers), fx = fy = (W / 2) / tan(fov / 2).
+Eigen::Matrix3d IntrinsicsFromFov(double fov_deg, int width, int height);
+// The frame-dropping rule for a source at `fps` (0 = unknown): --every N when N >= 1, else (auto) every
+// round(fps / 10)-th frame when fps > 15 (KITTI's 10 fps is what the nets are trained on), else 1.
+int FrameStride(int every, double fps);
 // Throws std::runtime_error naming the path when it does not exist, cannot be opened or holds no frames.
 std::unique_ptr<FrameSource> OpenFrameSource(const std::string& input, int shard_drive = 0);
 
@@ -93,6 +106,13 @@ struct InferOptions {
   bool write_preview = true;
   int64_t max_frames = 0;  // 0 = all
   int shard_drive = 0;
+  double fov_deg = 0;      // > 0: K from this horizontal field of view (no --calib); 0 = calib, source or default
+  int every = 0;           // keep every N-th source frame; 0 = auto (FrameStride)
+  // > 0: metric scale from the ground plane (geometry/ground_plane.h) for a camera this many metres above
+  // the road; depth PNGs and the trajectory are then metric, and out/scale.txt lists every frame's scale.
+  double camera_height = 0;
+  int scale_window = 10;   // frames of the causal median of the per-frame scales
+  double ground_min_inlier_ratio = 0.3;  // a plane fit counts when it holds this share of the region's points
 
   void Check() const;
 };
@@ -103,6 +123,7 @@ struct InferSummary {
   std::vector<std::string> names;
   std::vector<Eigen::Matrix4d> T_world_cam;
   std::vector<double> timestamps;
+  std::vector<double> scales;  // the metric scale applied to each output frame (1 without camera_height)
 };
 
 // Writes out/depth/<name>.png, out/preview/<name>.png, [out/npy/<name>.npy (float32 metres)],
