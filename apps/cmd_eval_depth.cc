@@ -30,6 +30,7 @@ DECLARE_string(checkpoint);   // shared: model checkpoint directory (--split)
 DECLARE_string(kitti_raw);    // shared: KITTI raw root (--split)
 DECLARE_bool(json);           // --json (defined once in the binary)
 DECLARE_double(max_depth);    // --max-depth (defined once in the binary; eval-depth's default is 80 m)
+DECLARE_double(camera_height);  // --camera-height (apps/shared_flags.cc)
 
 namespace {
 
@@ -61,7 +62,11 @@ int RunSplit(eval::DepthEvalOptions depth) {
   o.max_lines = FLAGS_max_lines;
   // Median scaling: as given; unset -> on for a checkpoint trained unsupervised (scale-ambiguous), else off.
   std::string median_source = "--median-scaling";
-  if (gflags::GetCommandLineFlagInfoOrDie("median_scaling").is_default) {
+  o.camera_height = FLAGS_camera_height;
+  if (FLAGS_camera_height > 0 && gflags::GetCommandLineFlagInfoOrDie("median_scaling").is_default) {
+    depth.median_scaling = false;  // the ground plane sets the scale instead
+    median_source = "--camera-height";
+  } else if (gflags::GetCommandLineFlagInfoOrDie("median_scaling").is_default) {
     const std::string mode = eval::CheckpointTrainMode(FLAGS_checkpoint);
     depth.median_scaling = mode == "unsupervised";
     median_source = "checkpoint mode '" + (mode.empty() ? std::string("unrecorded") : mode) + "'";
@@ -77,11 +82,22 @@ int RunSplit(eval::DepthEvalOptions depth) {
     j["max_depth"] = depth.max_depth;
     j["median_scaling"] = depth.median_scaling;
     j["median_scaling_from"] = median_source;
+    if (o.camera_height > 0) j["camera_height"] = o.camera_height;
     std::printf("%s\n", j.dump(2).c_str());
   } else {
     std::printf("checkpoint %s (median scaling %s, from %s)\n%s", FLAGS_checkpoint.c_str(),
                 depth.median_scaling ? "on" : "off", median_source.c_str(),
                 eval::FormatEigenReport(r, depth).c_str());
+    if (o.camera_height > 0) {
+      const nlohmann::json j = eval::ToJson(r, false);
+      for (const auto& w : j["windows"]) {
+        const auto& g = w["ground_plane_scale"];
+        std::printf("window %s: scale from the ground plane (camera height %g m): error against median scaling "
+                    "with the ground truth: mean %.1f %%, median %.1f %%; %ld fit(s) failed\n",
+                    w["window"].get<std::string>().c_str(), o.camera_height, 100 * g["scale_error_mean"].get<double>(),
+                    100 * g["scale_error_median"].get<double>(), static_cast<long>(g["fits_failed"].get<int64_t>()));
+      }
+    }
   }
   return 0;
 }
@@ -97,6 +113,9 @@ int Run(int argc, char** argv) {
     options.median_scaling = FLAGS_median_scaling;
     options.Check();
     if (!FLAGS_split.empty()) return RunSplit(options);
+    if (FLAGS_camera_height > 0)
+      throw std::invalid_argument("--camera-height needs --split eigen (K from the KITTI calibration); for folders, "
+                                  "run `rdvo infer --camera-height` and score its metric depth without --median-scaling");
     if (!FLAGS_windows.empty() || FLAGS_skip_missing || !FLAGS_split_file.empty() || FLAGS_max_lines != 0)
       throw std::invalid_argument("--windows, --split-file, --skip-missing and --max-lines need --split eigen");
     if (!FLAGS_checkpoint.empty() || !FLAGS_kitti_raw.empty())

@@ -14,6 +14,10 @@ DEFINE_string(out, "",
               "infer: predictions; export: the .pt file; inspect: --dump-window folder; demo: default demo_out)");
 RDVO_SHARED(out, "preprocess,synth,train,infer,export,inspect,demo,bench");
 DEFINE_string(checkpoint, "", "Model checkpoint directory (model.pt + config.json)");
+DEFINE_double(camera_height, 0,
+              "Metres from the camera to the road (KITTI: 1.65): metric scale from the ground plane of the predicted "
+              "depth, no ground truth needed (infer: metric depth + trajectory, per-frame scales in out/scale.txt; "
+              "eval-depth --split: instead of median scaling, with the scale error against it). 0 = off");
 RDVO_SHARED(checkpoint, "infer,export,eval-depth");
 DEFINE_string(config, "",
               "Model config: paper | official | small | tiny (bench: comma-separated list, default tiny,small; "

@@ -653,6 +653,36 @@ TEST_F(EigenCli, SingleAndMultiViewMatchTheLibrary) {
   EXPECT_NE(t.output.find("7 of 7 windows truncated"), std::string::npos) << t.output;
 }
 
+// --camera-height: every prediction scaled by its own ground plane instead of median scaling with the GT;
+// beside it, what median scaling would have applied (the same ratios a --median-scaling run reports) and the
+// scale error between the two.
+TEST_F(EigenCli, CameraHeightScalesByTheGroundPlane) {
+  const nlohmann::json g = RunJson(Args() + " --json --camera-height 1.65 --windows 1", tmp_ / "g.json");
+  const nlohmann::json m = RunJson(Args() + " --json --per-image --median-scaling --windows 1", tmp_ / "m.json");
+  EXPECT_EQ(g["median_scaling"], false);
+  EXPECT_EQ(g["median_scaling_from"], "--camera-height");
+  EXPECT_EQ(g["camera_height"], 1.65);
+  const auto& gp = g["windows"][0]["ground_plane_scale"];
+  ASSERT_EQ(gp["scales"].size(), 7u);
+  ASSERT_EQ(gp["gt_median_scales"].size(), 7u);
+  const auto& images = m["windows"][0]["images"];
+  ASSERT_EQ(images.size(), 7u);
+  std::vector<double> err;
+  for (size_t i = 0; i < 7; ++i) {
+    EXPECT_NEAR(gp["gt_median_scales"][i].get<double>(), images[i]["scale_ratio"].get<double>(),
+                1e-9 * images[i]["scale_ratio"].get<double>())
+        << i;
+    EXPECT_GT(gp["scales"][i].get<double>(), 0) << i;
+    err.push_back(std::abs(gp["scales"][i].get<double>() / gp["gt_median_scales"][i].get<double>() - 1));
+  }
+  double mean = 0;
+  for (double e : err) mean += e / 7;
+  EXPECT_NEAR(gp["scale_error_mean"].get<double>(), mean, 1e-9 * (1 + mean));
+  const CommandResult both = RunCommand(RdvoBin() + " " + Args() + " --camera-height 1.65 --median-scaling");
+  EXPECT_NE(both.exit_code, 0);
+  EXPECT_NE(both.output.find("exclude each other"), std::string::npos) << both.output;
+}
+
 TEST_F(EigenCli, WindowAblation) {
   const nlohmann::json j = RunJson(Args() + " --json --windows 1,3,5,10,20,all --median-scaling", tmp_ / "out.json");
   ASSERT_EQ(j["windows"].size(), 6u);

@@ -20,6 +20,7 @@
 
 #include "eval/infer.h"
 #include "model/checkpoint.h"
+#include "geometry/ground_plane.h"
 #include "preprocess/kitti_raw.h"
 
 namespace rdvo::eval {
@@ -144,6 +145,7 @@ EigenGroundTruth LoadEigenGroundTruth(const std::string& kitti_raw, const EigenS
     throw std::runtime_error(where + ": " + e.what());
   }
   EigenGroundTruth gt;
+  gt.K = calib.K;
   try {
     if (has_velo) {
       gt.source = EigenGtSource::kVelodyne;
@@ -220,6 +222,10 @@ void EigenEvalOptions::Check() const {
   for (int w : windows)
     if (w < 0) throw std::invalid_argument("eigen split: window sizes must be >= 1 (or 0 = all)");
   if (max_lines < 0) throw std::invalid_argument("eigen split: max_lines must be >= 0");
+  if (camera_height < 0 || !std::isfinite(camera_height))
+    throw std::invalid_argument("eigen split: --camera-height must be > 0 metres (0 = off)");
+  if (camera_height > 0 && depth.median_scaling)
+    throw std::invalid_argument("eigen split: --camera-height and --median-scaling exclude each other");
   depth.Check();
 }
 
@@ -306,6 +312,31 @@ EigenEvalResult EvaluateEigenSplit(const EigenEvalOptions& options, const DepthP
       } else {
         finite->Reset();
         for (int64_t f : frames) pred = feed(*finite, line, f);
+      }
+      if (options.camera_height > 0) {
+        // The ground plane of the prediction itself (K scaled to the network's resolution); what median
+        // scaling with the ground truth would have applied is kept beside it for the scale error.
+        const Eigen::Matrix3d K_net = ScaleIntrinsics(gt.K, gt.depth.cols, gt.depth.rows, pred.cols, pred.rows);
+        cv::Mat p = pred.isContinuous() ? pred : pred.clone();
+        const geometry::GroundPlaneFit fit = geometry::FitGroundPlane(
+            Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(p.ptr<float>(), p.rows,
+                                                                                                   p.cols),
+            K_net);
+        auto& wr = result.windows[k];
+        double s = 0;
+        if (fit.ok) {
+          s = options.camera_height / fit.height;
+        } else {
+          ++wr.ground_fits_failed;
+          std::vector<double> earlier = wr.ground_scales;
+          std::sort(earlier.begin(), earlier.end());
+          s = earlier.empty() ? 1.0 : earlier[earlier.size() / 2];
+        }
+        DepthEvalOptions with_gt = options.depth;
+        with_gt.median_scaling = true;
+        wr.gt_median_scales.push_back(EvaluateDepthImage(pred, gt.depth, with_gt, LineName(line)).scale_ratio);
+        wr.ground_scales.push_back(s);
+        pred = p * s;
       }
       try {
         per_window[k].push_back(EvaluateDepthImage(pred, gt.depth, options.depth, LineName(line)));
@@ -456,6 +487,19 @@ nlohmann::json ToJson(const EigenEvalResult& r, bool with_images) {
     e["window"] = WindowName(w.window);
     e["truncated"] = w.truncated;
     e["frames"] = {{"mean", w.mean_frames}, {"min", w.min_frames}, {"max", w.max_frames}};
+    if (!w.ground_scales.empty()) {
+      std::vector<double> err;
+      for (size_t i = 0; i < w.ground_scales.size(); ++i)
+        err.push_back(std::abs(w.ground_scales[i] / w.gt_median_scales[i] - 1));
+      std::sort(err.begin(), err.end());
+      double mean = 0;
+      for (double x : err) mean += x / static_cast<double>(err.size());
+      e["ground_plane_scale"] = {{"scales", w.ground_scales},
+                                 {"gt_median_scales", w.gt_median_scales},
+                                 {"fits_failed", w.ground_fits_failed},
+                                 {"scale_error_mean", mean},
+                                 {"scale_error_median", err[err.size() / 2]}};
+    }
     j["windows"].push_back(e);
     if (w.window == 1) j["single_view"] = e;
     if (w.window == 10) j["multi_view"] = e;

@@ -25,6 +25,8 @@
 // missing file; with skip_missing it is skipped instead and counted (listed in the result).
 #pragma once
 
+#include <Eigen/Core>
+
 #include <opencv2/core/mat.hpp>
 
 #include <nlohmann/json.hpp>
@@ -60,6 +62,7 @@ struct EigenGroundTruth {
   cv::Mat depth;  // CV_32F metres, 0 = no LiDAR return, at S_rect_0X
   EigenGtSource source = EigenGtSource::kVelodyne;
   std::string path;
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();  // the rectified camera's, at S_rect_0X
 };
 // Throws std::runtime_error naming `where` (list file:line) and the missing or malformed file.
 EigenGroundTruth LoadEigenGroundTruth(const std::string& kitti_raw, const EigenSplitLine& line,
@@ -92,6 +95,11 @@ struct EigenEvalOptions {
   DepthEvalOptions depth;            // crop, depth range, median scaling
   bool skip_missing = false;
   int64_t max_lines = 0;             // 0 = all (for quick looks)
+  // > 0: instead of median scaling with the ground truth (which a user does not have), every prediction
+  // is scaled by the ground plane of its own depth (geometry/ground_plane.h) for a camera this many
+  // metres above the road (KITTI: 1.65); a failed fit uses the median of the window's earlier scales
+  // (1 before any). Excludes depth.median_scaling.
+  double camera_height = 0;
 
   void Check() const;
 };
@@ -102,6 +110,10 @@ struct EigenWindowResult {
   int64_t truncated = 0;             // windows with fewer frames than asked (drive start / missing on disk)
   double mean_frames = 0;            // frames the net saw per window, averaged over test frames
   int64_t min_frames = 0, max_frames = 0;
+  // With camera_height: per test image, the ground-plane scale s and what median scaling with the
+  // ground truth would have applied (s_gt); the scale error is |s / s_gt - 1|.
+  std::vector<double> ground_scales, gt_median_scales;
+  int64_t ground_fits_failed = 0;
 };
 
 struct EigenEvalResult {
