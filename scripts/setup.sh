@@ -20,6 +20,7 @@ pkgs=(
   libopenblas0-openmp
   python3-torch python3-numpy
   strace
+  iproute2  # ip netns + veth: the network-namespace MPI test (train_trainer_mpi_netns_test)
   slurm-wlm munge
 )
 

@@ -48,22 +48,41 @@ endif()
 # Single-process tests.
 rdvo_add_test(train_comm_test SOURCES comm_test.cc TORCH LIBS rdvo_train LABELS train TIMEOUT 60)
 rdvo_add_test(train_checkpoint_dir_test SOURCES checkpoint_dir_test.cc LIBS rdvo_train LABELS train TIMEOUT 60)
+rdvo_add_test(train_transport_test SOURCES transport_test.cc TORCH LIBS rdvo_train LABELS train TIMEOUT 60)
 
 # MPI tests: main() from mpi_gtest_main.cc (MPI init, results from rank 0, any rank's failure fails),
 # launched with mpirun -np 2.
-function(rdvo_add_mpi_test name)
-  cmake_parse_arguments(A "" "TIMEOUT;NP" "SOURCES;LIBS" ${ARGN})
-  add_executable(${name} ${A_SOURCES} ${CMAKE_SOURCE_DIR}/train/mpi_gtest_main.cc)
-  target_link_libraries(${name} PRIVATE ${A_LIBS} GTest::gtest MPI::MPI_C)
-  rdvo_torch_target(${name})
+# rdvo_mpi_test_entry(<name> TARGET <exe> [NP n] [TIMEOUT s] [MPIRUN_ARGS ...] [GTEST_FILTER f] [ENV VAR=v ...]
+#                     [FIXTURES_SETUP f] [FIXTURES_REQUIRED f]): one ctest entry running <exe> under mpirun.
+function(rdvo_mpi_test_entry name)
+  cmake_parse_arguments(A "" "TARGET;TIMEOUT;NP;GTEST_FILTER;FIXTURES_SETUP;FIXTURES_REQUIRED" "MPIRUN_ARGS;ENV"
+    ${ARGN})
   if(NOT A_NP)
     set(A_NP 2)
   endif()
+  set(filter)
+  if(A_GTEST_FILTER)
+    set(filter --gtest_filter=${A_GTEST_FILTER})
+  endif()
   rdvo_scaled_timeout(A_TIMEOUT ${A_TIMEOUT})
-  add_test(NAME ${name} COMMAND ${MPIEXEC_EXECUTABLE} -np ${A_NP} --oversubscribe --bind-to none
-    -x OMP_NUM_THREADS=1 $<TARGET_FILE:${name}>)
+  add_test(NAME ${name} COMMAND ${MPIEXEC_EXECUTABLE} -np ${A_NP} --oversubscribe --bind-to none ${A_MPIRUN_ARGS}
+    -x OMP_NUM_THREADS=1 $<TARGET_FILE:${A_TARGET}> ${filter})
   set_tests_properties(${name} PROPERTIES TIMEOUT ${A_TIMEOUT} LABELS "train;mpi" SKIP_RETURN_CODE 77
-    ENVIRONMENT "RDVO_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${RDVO_TEST_SCALE_ENV}")
+    ENVIRONMENT "RDVO_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;RDVO_BIN=${CMAKE_BINARY_DIR}/apps/rdvo;OMP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${RDVO_TEST_SCALE_ENV};${A_ENV}")
+  foreach(kind SETUP REQUIRED)
+    if(A_FIXTURES_${kind})
+      set_tests_properties(${name} PROPERTIES FIXTURES_${kind} ${A_FIXTURES_${kind}})
+    endif()
+  endforeach()
+endfunction()
+
+# rdvo_add_mpi_test(<name> SOURCES ... LIBS ... [TIMEOUT s] [NP n] [GTEST_FILTER f]): the binary and its entry.
+function(rdvo_add_mpi_test name)
+  cmake_parse_arguments(A "" "TIMEOUT;NP;GTEST_FILTER" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${A_SOURCES} ${CMAKE_SOURCE_DIR}/train/mpi_gtest_main.cc)
+  target_link_libraries(${name} PRIVATE ${A_LIBS} GTest::gtest MPI::MPI_C)
+  rdvo_torch_target(${name})
+  rdvo_mpi_test_entry(${name} TARGET ${name} TIMEOUT ${A_TIMEOUT} NP "${A_NP}" GTEST_FILTER "${A_GTEST_FILTER}")
 endfunction()
 
 rdvo_add_mpi_test(train_comm_mpi_test SOURCES comm_mpi_test.cc LIBS rdvo_train TIMEOUT 60)
@@ -89,6 +108,27 @@ if(RDVO_TRAIN_FULL)
   add_executable(rdvo_train_bench bench_train.cc)
   rdvo_torch_target(rdvo_train_bench)
   target_link_libraries(rdvo_train_bench PRIVATE rdvo_train rdvo_train_testing)
-  rdvo_add_mpi_test(train_trainer_mpi_test SOURCES trainer_mpi_test.cc
-    LIBS rdvo_train rdvo_train_testing TIMEOUT 300)
+  rdvo_add_mpi_test(train_trainer_mpi_test SOURCES trainer_mpi_test.cc transport_mpi_test.cc
+    LIBS rdvo_train rdvo_train_testing TIMEOUT 300 GTEST_FILTER -MpiTransport.*)
+  # Ranks on different machines (issue 17): the gradient case and MpiTransport.* (which asserts from
+  # inside the ranks which transport carried the allreduce, train/transport.h) under the ob1 PML with
+  # one transport each, so neither UCX nor libfabric is used. The shared-memory entry saves its
+  # allreduced gradient; the TCP entries compare theirs with it (the fixture orders them).
+  set(transport_cases TrainerMpi.GradientOf2RanksEquals1RankWith2Windows:MpiTransport.*)
+  set(shm_gradient ${CMAKE_CURRENT_BINARY_DIR}/transport_shm_gradient.bin)
+  rdvo_mpi_test_entry(train_trainer_mpi_shm_test TARGET train_trainer_mpi_test TIMEOUT 120
+    MPIRUN_ARGS --mca pml ob1 --mca btl vader,self GTEST_FILTER ${transport_cases}
+    ENV RDVO_TEST_EXPECT_TRANSPORT=shm RDVO_TEST_GRADIENT_OUT=${shm_gradient} FIXTURES_SETUP rdvo_shm_gradient)
+  # TCP over loopback only: the path between ranks on different machines.
+  rdvo_mpi_test_entry(train_trainer_mpi_tcp_test TARGET train_trainer_mpi_test TIMEOUT 120
+    MPIRUN_ARGS --mca pml ob1 --mca btl tcp,self --mca btl_tcp_if_include 127.0.0.1/8 GTEST_FILTER ${transport_cases}
+    ENV RDVO_TEST_EXPECT_TRANSPORT=tcp RDVO_TEST_EXPECT_TCP_SUBNET=127.0.0.1/8 RDVO_TEST_GRADIENT_REF=${shm_gradient}
+    FIXTURES_REQUIRED rdvo_shm_gradient)
+  # Each rank in its own network namespace, TCP over a veth pair the test makes (trainer_netns_test.cc:
+  # how, and when it skips).
+  rdvo_add_test(train_trainer_mpi_netns_test SOURCES trainer_netns_test.cc LABELS "train;mpi" TIMEOUT 300
+    ENV RDVO_TRAINER_MPI_TEST=$<TARGET_FILE:train_trainer_mpi_test> RDVO_MPIRUN=${MPIEXEC_EXECUTABLE}
+        RDVO_NETNS_AGENT=${CMAKE_CURRENT_SOURCE_DIR}/netns_launch_agent.sh RDVO_TEST_GRADIENT_REF=${shm_gradient}
+        OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1)
+  set_tests_properties(train_trainer_mpi_netns_test PROPERTIES FIXTURES_REQUIRED rdvo_shm_gradient)
 endif()

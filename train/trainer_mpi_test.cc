@@ -1,11 +1,13 @@
 // Data-parallel training under mpirun -np 2 (1 thread per rank): the averaged gradient of 2 ranks x 1
 // window equals 1 rank x the same 2 windows (also with augmentation), and parameters stay bit-identical
-// across ranks.
+// across ranks. The transport entries (train/CMakeLists.txt) also run the first case over shared memory,
+// TCP and between network namespaces, and compare the allreduced gradients of those runs.
 #include <gtest/gtest.h>
 
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <torch/torch.h>
 
@@ -47,10 +49,16 @@ std::vector<TrainWindow> Windows(int n, uint64_t seed) {
   return testing::SceneWindows(so, n, seed);
 }
 
+struct DistributedGradient {
+  torch::Tensor flat;  // the allreduced gradient, every parameter flattened in named order (float64)
+  double allreduce_seconds = 0;
+};
+
 // With augmentation, window k is AugmentWindow(raw[k], augment, seed 5, epoch 0, index k) on whichever
 // rank computes it: each rank augments its own window for the distributed gradient (after seeding the
 // global generator differently per rank), every rank augments both for the reference.
-void CheckGradientOf2RanksEquals1RankWith2Windows(const pipeline::AugmentOptions& augment) {
+void CheckGradientOf2RanksEquals1RankWith2Windows(const pipeline::AugmentOptions& augment,
+                                                 DistributedGradient* out = nullptr) {
   Communicator comm;
   ASSERT_EQ(comm.world(), 2);
   ASSERT_EQ(Tiny().norm, model::NormType::kGroup);
@@ -94,9 +102,54 @@ void CheckGradientOf2RanksEquals1RankWith2Windows(const pipeline::AugmentOptions
   EXPECT_LT(rel, 1e-5) << "relative gradient difference " << rel;
   EXPECT_GT(g_ref.norm().item<double>(), 0.0);
   EXPECT_NEAR(r.scalars[0], loss1.total.item<double>(), 1e-5 * std::abs(loss1.total.item<double>()));
+  if (out != nullptr) *out = {g_dist, r.allreduce_seconds};
 }
 
-TEST(TrainerMpi, GradientOf2RanksEquals1RankWith2Windows) { CheckGradientOf2RanksEquals1RankWith2Windows({}); }
+// The transport entries: RDVO_TEST_GRADIENT_OUT (the shared-memory entry) saves rank 0's allreduced
+// gradient; RDVO_TEST_GRADIENT_REF (TCP, network namespaces) compares this run's with the saved one. Two
+// ranks' sum does not depend on the transport (a + b = b + a, the same inputs on every run), so the runs
+// are expected bit-identical; the relative tolerance of 1e-6 only admits a reduction that rounds
+// differently (the 1-rank comparison above allows 1e-5).
+void CompareWithOtherTransportRun(const Communicator& comm, const torch::Tensor& g) {
+  const char* save = std::getenv("RDVO_TEST_GRADIENT_OUT");
+  const char* ref = std::getenv("RDVO_TEST_GRADIENT_REF");
+  if (!comm.is_root() || (save == nullptr && ref == nullptr)) return;
+  const torch::Tensor flat = g.contiguous();
+  const int64_t n = flat.numel();
+  if (save != nullptr) {
+    std::ofstream f(save, std::ios::binary | std::ios::trunc);
+    f.write(reinterpret_cast<const char*>(&n), sizeof(n));
+    f.write(reinterpret_cast<const char*>(flat.data_ptr<double>()), static_cast<std::streamsize>(n * sizeof(double)));
+    ASSERT_TRUE(f.good()) << "cannot write " << save;
+  }
+  if (ref != nullptr) {
+    std::ifstream f(ref, std::ios::binary);
+    ASSERT_TRUE(f.good()) << "no gradient of the shared-memory run at " << ref << " (ctest runs that entry first)";
+    int64_t m = 0;
+    f.read(reinterpret_cast<char*>(&m), sizeof(m));
+    ASSERT_EQ(m, n) << ref;
+    torch::Tensor other = torch::empty({n}, torch::kDouble);
+    f.read(reinterpret_cast<char*>(other.data_ptr<double>()), static_cast<std::streamsize>(n * sizeof(double)));
+    ASSERT_TRUE(f.good()) << ref << " is truncated";
+    const double max_abs = (flat - other).abs().max().item<double>();
+    const double rel = (flat - other).norm().item<double>() / other.norm().item<double>();
+    std::printf("allreduced gradient vs the shared-memory run's: max |difference| %.3g, relative %.3g%s\n", max_abs, rel,
+                torch::equal(flat, other) ? " (bit-identical)" : "");
+    EXPECT_LT(rel, 1e-6) << "the allreduced gradient differs from the shared-memory run's (" << ref << ")";
+  }
+}
+
+TEST(TrainerMpi, GradientOf2RanksEquals1RankWith2Windows) {
+  DistributedGradient g;
+  CheckGradientOf2RanksEquals1RankWith2Windows({}, &g);
+  ASSERT_TRUE(g.flat.defined());
+  Communicator comm;
+  if (comm.is_root())
+    std::printf("allreduce of the step's fused buffer (gradient of %lld values, buffers, flags): %.3f ms\n",
+                static_cast<long long>(g.flat.numel()), g.allreduce_seconds * 1e3);
+  RecordProperty("gradient_allreduce_us", static_cast<int>(g.allreduce_seconds * 1e6));
+  CompareWithOtherTransportRun(comm, g.flat);
+}
 
 TEST(TrainerMpi, GradientOf2RanksEquals1RankWith2WindowsWithAugmentation) {
   pipeline::AugmentOptions all;
