@@ -43,7 +43,7 @@ DEFINE_bool(python, false, "bench model: also run bench/model_ref.py (Python tor
 DEFINE_string(python_bin, "/usr/bin/python3", "bench model/train/gemm: Python interpreter with torch");
 DEFINE_bool(python_tuned, true, "bench train: also run Python with rdvo's malloc settings (model/runtime.h)");
 DEFINE_int32(profile, 0, "bench train: also print the top-K ops by self time of one profiled step (both sides)");
-DEFINE_string(train_preset, "paper", "bench train/gemm/scaling: loss preset (paper | official), multi-view stage");
+DEFINE_string(train_preset, "paper", "bench train/gemm/ranks/scaling: loss preset (paper | official), multi-view stage");
 
 namespace {
 
@@ -239,10 +239,16 @@ const std::vector<Benchmark>& Benchmarks() {
        "train from scratch on rdvo synth, held-out AbsRel/delta/t_err/r_err/ATE vs steps and time [--configs "
        "--presets --modes --steps --eval-every --windows]",
        rdvo::cli::bench::BenchLearn},
-      {"scaling", "Trainer throughput 1 rank x 2 threads vs 2 ranks x 1 thread (mpirun), allreduce share [--config]",
+      {"ranks", "Trainer throughput 1 rank x 2 threads vs 2 ranks x 1 thread (mpirun), allreduce share [--config]",
+       rdvo::cli::bench::BenchRanks},
+      {"scaling",
+       "scaling model: allreduce vs size over shm and TCP, Trainer steps, predicted step/efficiency for 2..256 "
+       "ranks at 10/25/100 Gbit/s, projected paper schedule [--config --seq-len --height --width --out]",
        rdvo::cli::bench::BenchScaling},
-      {"train-rank", "(internal) one rank of `bench scaling`: the Trainer for --warmup + --iters steps [--out]",
+      {"train-rank", "(internal) one rank of `bench ranks`/`scaling`: the Trainer for --warmup + --iters steps [--out]",
        rdvo::cli::bench::BenchTrainRank},
+      {"allreduce-rank", "(internal) one rank of `bench scaling`'s allreduce sweep [--floats --repeats --out]",
+       rdvo::cli::bench::BenchAllreduceRank},
   };
   return table;
 }
@@ -265,5 +271,5 @@ int Run(int argc, char** argv) {
 }  // namespace
 
 RDVO_REGISTER_COMMAND("bench", "Measure speed and memory (model, train step, preprocess, inference)",
-                      "rdvo bench WHAT [flags]   (WHAT: model | preprocess | train | infer | gemm | scaling; e.g. rdvo bench model --config tiny,small --threads 2 --python)",
+                      "rdvo bench WHAT [flags]   (WHAT: model | preprocess | train | infer | gemm | learn | ranks | scaling; e.g. rdvo bench model --config tiny,small --threads 2 --python)",
                       Run);

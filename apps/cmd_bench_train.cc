@@ -1,4 +1,4 @@
-// rdvo bench train | infer | gemm | scaling (dispatched from apps/cmd_bench.cc).
+// rdvo bench train | infer | gemm | ranks | train-rank (dispatched from apps/cmd_bench.cc).
 //
 // train:   one optimiser step of the trainer's path (zero_grad, S_fw + S_bw as one batch of 2 through
 //          DepthNet + PoseNet, pose vectors -> P_{t->t-1}, every loss term of train/losses.h, backward,
@@ -9,8 +9,9 @@
 //          peak RSS.
 // gemm:    torch::mm 2048x2048 GFLOP/s (the machine's SGEMM peak at --threads) vs the convolution
 //          FLOP rate of a training step.
-// scaling: the real Trainer (rank 0's metrics.jsonl) under mpirun: 1 rank x 2 threads vs 2 ranks x 1
-//          thread (and 1 x 1), throughput and allreduce share.
+// ranks:   the real Trainer (rank 0's metrics.jsonl) under mpirun: 1 rank x 2 threads vs 2 ranks x 1
+//          thread (and 1 x 1), throughput and allreduce share. (`bench scaling`, the scaling model, is
+//          bench/scaling.h; it launches train-rank too.)
 #include <gflags/gflags.h>
 #include <sys/resource.h>
 #include <torch/csrc/autograd/profiler_legacy.h>
@@ -34,6 +35,7 @@
 
 #include "apps/bench_commands.h"
 #include "apps/command.h"
+#include "bench/scaling.h"
 #include "geometry/composite.h"
 #include "model/config.h"
 #include "model/depth_net.h"
@@ -61,6 +63,9 @@ DECLARE_string(out);
 DECLARE_int32(profile);
 DECLARE_bool(python_tuned);
 DECLARE_string(train_preset);
+DEFINE_bool(bench_multi_view, true,
+            "bench train-rank: the curriculum's multi-view stage (false: the consecutive-view stage, as in the "
+            "paper preset's first 20 epochs)");
 
 namespace rdvo::cli::bench {
 
@@ -586,6 +591,7 @@ int BenchTrainRank(int argc, char** argv) {
     o.quiet = true;
     o.epochs = 1000;
     o.max_steps = FLAGS_warmup + FLAGS_iters;
+    if (!FLAGS_bench_multi_view) o.consecutive_epochs = o.epochs;  // every step in the consecutive-view stage
     train::testing::SceneOptions so;
     so.height = c.height;
     so.width = c.width;
@@ -600,18 +606,18 @@ int BenchTrainRank(int argc, char** argv) {
   return 0;
 }
 
-int BenchScaling(int argc, char** argv) {
+int BenchRanks(int argc, char** argv) {
   const int frames = FLAGS_frames == 0 ? 3 : FLAGS_frames;
   const int iters = FLAGS_iters, warmup = std::max(1, FLAGS_warmup);
   std::vector<model::ModelConfig> configs;
   try {
     configs = Configs("small");
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "rdvo bench scaling: %s\n", e.what());
+    std::fprintf(stderr, "rdvo bench ranks: %s\n", e.what());
     return 1;
   }
   const std::string self = fs::read_symlink("/proc/self/exe").string();
-  std::printf("rdvo bench scaling: the Trainer (loss preset %s, multi-view, batch 1 window of T=%d per rank), "
+  std::printf("rdvo bench ranks: the Trainer (loss preset %s, multi-view, batch 1 window of T=%d per rank), "
               "%d steps after %d warmup; step and allreduce times from rank 0's metrics.jsonl\n\n",
               FLAGS_train_preset.c_str(), frames, iters, warmup);
   std::printf("%-7s %-8s %-14s | %9s %10s %11s %12s\n", "config", "HxW", "ranks x thr", "step ms", "frames/s",
@@ -631,27 +637,17 @@ int BenchScaling(int argc, char** argv) {
           << (FLAGS_mode.empty() ? "unsupervised" : FLAGS_mode) << " --train_preset " << FLAGS_train_preset
           << " --out " << out;
       double step = 0, allreduce = 0;
-      int n = 0;
       try {
         RunCapture(cmd.str());
-        std::ifstream metrics(out + "/metrics.jsonl");
-        std::string line;
-        while (std::getline(metrics, line)) {
-          const json j = json::parse(line);
-          if (!j.contains("step_time") || j.at("step").get<int64_t>() <= warmup) continue;
-          step += j.at("step_time").get<double>();
-          allreduce += j.at("allreduce_time").get<double>();
-          ++n;
-        }
-        if (n == 0) throw std::runtime_error(out + "/metrics.jsonl has no step after the warmup");
+        const rdvo::bench::TrainerStepTimes t = rdvo::bench::ReadTrainerStepTimes(out + "/metrics.jsonl", warmup);
+        step = t.step_mean_s;
+        allreduce = t.allreduce_mean_s;
       } catch (const std::exception& e) {
-        std::fprintf(stderr, "rdvo bench scaling: %s\n", e.what());
+        std::fprintf(stderr, "rdvo bench ranks: %s\n", e.what());
         fs::remove_all(out);
         return 1;
       }
       fs::remove_all(out);
-      step /= n;
-      allreduce /= n;
       const double fps = np * frames / step;
       if (np == 1 && thr == 2) base_fps = fps;
       const std::string rt = std::to_string(np) + " x " + std::to_string(thr);

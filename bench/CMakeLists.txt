@@ -13,6 +13,15 @@ if(TARGET rdvo_infer AND TARGET rdvo_preprocess)
   target_link_libraries(rdvo_bench PUBLIC rdvo_infer rdvo_eval rdvo_preprocess rdvo_model)
   target_link_libraries(rdvo PRIVATE rdvo_bench)
 endif()
+# rdvo_bench_scaling: `rdvo bench scaling` (issue 17): the scaling model (scaling_model.h, pure
+# arithmetic) and its measurements (scaling.h; the flags live in apps/cmd_bench_scaling.cc).
+if(TARGET rdvo_train AND TARGET rdvo_preprocess AND TARGET rdvo_model)
+  add_library(rdvo_bench_scaling STATIC scaling_model.cc scaling.cc)
+  rdvo_torch_target(rdvo_bench_scaling)
+  target_link_libraries(rdvo_bench_scaling PUBLIC rdvo_train rdvo_preprocess rdvo_model rdvo_files)
+  target_link_libraries(rdvo PRIVATE rdvo_bench_scaling)
+  rdvo_add_test(bench_scaling_test SOURCES scaling_test.cc TORCH LIBS rdvo_bench_scaling LABELS bench TIMEOUT 60)
+endif()
 if(TARGET rdvo_bench AND TARGET rdvo_train)
   # Learning against ground truth (issue 13): minutes of training, so label slow. One ctest entry per
   # case, each with the whole timeout, and OMP_WAIT_POLICY=PASSIVE: on a fully loaded machine (two suites
