@@ -32,6 +32,9 @@ namespace {
 
 constexpr int64_t kChunk = int64_t{1} << 22;  // train::Communicator::AllreduceSum's floats per MPI call
 constexpr double kMB = 1e6;
+// The fit's regimes (bench/scaling_model.h FitLinkTwoRegimes): latency from the sizes up to 1 MB,
+// bandwidth from 16 MB up (beyond the caches; or the full buffer when it is smaller).
+constexpr double kLatencyMaxBytes = 1e6, kBandwidthMinBytes = 16e6;
 
 double Median(std::vector<double> v) {
   if (v.empty()) throw std::invalid_argument("median of no values");
@@ -104,13 +107,14 @@ BufferSize FusedBufferSize(const model::ModelConfig& c) {
 
 struct TransportSweep {
   train::MpiTransport transport;
-  json worker;  // the worker's JSON
-  std::vector<AllreduceSample> samples;
+  json worker;                           // the worker's JSON
+  std::vector<AllreduceSample> samples;  // the fastest of the repeats (other load only adds time)
+  std::vector<double> median_s;
   LinkFit fit;
 };
 
 TransportSweep SweepAllreduce(const ScalingBenchOptions& o, train::MpiTransport transport,
-                              const std::vector<int64_t>& floats, const fs::path& tmp) {
+                              const std::vector<int64_t>& floats, double bandwidth_min_bytes, const fs::path& tmp) {
   TransportSweep s;
   s.transport = transport;
   const std::string out = (tmp / ("allreduce-" + train::ToString(transport) + ".json")).string();
@@ -128,10 +132,12 @@ TransportSweep SweepAllreduce(const ScalingBenchOptions& o, train::MpiTransport 
   if ((transport == train::MpiTransport::kTcp && !tcp) || (transport == train::MpiTransport::kSharedMemory && !shm))
     throw std::runtime_error("the " + train::ToString(transport) + " allreduce sweep ran over another transport: " +
                              seen.at("describe").get<std::string>());
-  for (const auto& p : s.worker.at("points"))
-    s.samples.push_back({p.at("bytes").get<double>(), 2, p.at("messages").get<int64_t>(), p.at("median_s").get<double>()});
+  for (const auto& p : s.worker.at("points")) {
+    s.samples.push_back({p.at("bytes").get<double>(), 2, p.at("messages").get<int64_t>(), p.at("min_s").get<double>()});
+    s.median_s.push_back(p.at("median_s").get<double>());
+  }
   try {
-    s.fit = FitLink(s.samples);
+    s.fit = FitLinkTwoRegimes(s.samples, kLatencyMaxBytes, bandwidth_min_bytes);
   } catch (const std::exception& e) {
     std::string points;
     for (const auto& a : s.samples)
@@ -362,28 +368,33 @@ int RunScalingBenchmark(const ScalingBenchOptions& o) {
   sizes.erase(std::unique(sizes.begin(), sizes.end()), sizes.end());
   if (sizes.size() < 2) sizes.insert(sizes.begin(), std::max<int64_t>(1, floats / 16));  // two sizes to fit
   std::vector<TransportSweep> sweeps;
+  const double bandwidth_min = std::min(kBandwidthMinBytes, bytes);
   for (const auto t : {train::MpiTransport::kSharedMemory, train::MpiTransport::kTcp})
-    sweeps.push_back(SweepAllreduce(o, t, sizes, tmp));
+    sweeps.push_back(SweepAllreduce(o, t, sizes, bandwidth_min, tmp));
   const TransportSweep& shm = sweeps[0];
   const TransportSweep& tcp = sweeps[1];
-  std::printf("1. allreduce, 2 ranks on this machine, rdvo's chunked in-place MPI_Allreduce (ob1 PML), median of %d "
-              "after %d warm-up, the slower rank's time; model = the fit below (ring, R = 2)\n",
+  std::printf("1. allreduce, 2 ranks on this machine, rdvo's chunked in-place MPI_Allreduce (ob1 PML), %d timed "
+              "after %d warm-up, the slower rank's time: median and fastest (fitted: other load only adds time); "
+              "model = the fit below (ring, R = 2)\n",
               o.repeats, o.warmup);
-  std::printf("%10s %5s | %10s %10s %8s | %10s %10s %8s\n", "size MB", "calls", "shm ms", "model ms", "GB/s",
-              "tcp-lo ms", "model ms", "GB/s");
+  std::printf("%10s %5s | %9s %9s %9s %7s | %9s %9s %9s %7s\n", "size MB", "calls", "shm med", "shm min", "model",
+              "GB/s", "tcp med", "tcp min", "model", "GB/s");
   for (size_t i = 0; i < sizes.size(); ++i) {
-    const AllreduceSample& a = shm.samples[i];
-    const AllreduceSample& b = tcp.samples[i];
-    std::printf("%10.3f %5lld | %10.3f %10.3f %8.2f | %10.3f %10.3f %8.2f%s\n", a.bytes / kMB,
-                static_cast<long long>(a.messages), a.seconds * 1e3,
-                RingAllreduceSeconds(shm.fit.link, a.bytes, 2, a.messages) * 1e3, a.bytes / a.seconds / 1e9,
-                b.seconds * 1e3, RingAllreduceSeconds(tcp.fit.link, b.bytes, 2, b.messages) * 1e3,
-                b.bytes / b.seconds / 1e9, sizes[i] == floats ? "   <- the full buffer" : "");
+    std::printf("%10.3f %5lld", shm.samples[i].bytes / kMB, static_cast<long long>(shm.samples[i].messages));
+    for (const auto* s : {&shm, &tcp}) {
+      const AllreduceSample& a = s->samples[i];
+      std::printf(" | %9.3f %9.3f %9.3f %7.2f", s->median_s[i] * 1e3, a.seconds * 1e3,
+                  RingAllreduceSeconds(s->fit.link, a.bytes, 2, a.messages) * 1e3, a.bytes / a.seconds / 1e9);
+    }
+    std::printf("%s\n", sizes[i] == floats ? "  <- the full buffer" : "");
   }
+  std::printf("(ms; GB/s = bytes / fastest time)\n");
   for (const auto* s : {&shm, &tcp})
-    std::printf("fit %-7s: alpha %.1f us per ring step%s, bandwidth %.2f GB/s (%.1f Gbit/s), max relative error %.0f %%\n",
+    std::printf("fit %-7s: alpha %.2f us per ring step%s (sizes <= 1 MB), bandwidth %.2f GB/s = %.1f Gbit/s (sizes >= "
+                "%.0f MB), max relative error there %.0f %%\n",
                 s == &shm ? "shm" : "tcp-lo", s->fit.link.alpha_s * 1e6, s->fit.alpha_clamped ? " (clamped: fit < 0)" : "",
-                s->fit.link.bandwidth / 1e9, s->fit.link.bandwidth * 8 / 1e9, 100 * s->fit.max_relative_error);
+                s->fit.link.bandwidth / 1e9, s->fit.link.bandwidth * 8 / 1e9, bandwidth_min / kMB,
+                100 * s->fit.max_relative_error);
   std::printf("transports proven from inside the ranks (train/transport.h): shm: %s\n  tcp: %s\n\n",
               shm.worker.at("transport").at("describe").get<std::string>().c_str(),
               tcp.worker.at("transport").at("describe").get<std::string>().c_str());

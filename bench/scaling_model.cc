@@ -75,6 +75,37 @@ LinkFit FitLink(const std::vector<AllreduceSample>& samples) {
   return fit;
 }
 
+LinkFit FitLinkTwoRegimes(const std::vector<AllreduceSample>& samples, double latency_max_bytes,
+                          double bandwidth_min_bytes) {
+  std::vector<AllreduceSample> small, large;
+  for (const auto& s : samples) {
+    if (s.bytes <= latency_max_bytes) small.push_back(s);
+    if (s.bytes >= bandwidth_min_bytes) large.push_back(s);
+  }
+  if (large.empty())
+    throw std::invalid_argument("no allreduce sample of >= " + std::to_string(bandwidth_min_bytes) +
+                                " bytes to fit the bandwidth to");
+  LinkFit fit;
+  const LinkFit latency = FitLink(small);  // throws for fewer than 2 small samples
+  fit.link.alpha_s = latency.link.alpha_s;
+  fit.alpha_clamped = latency.alpha_clamped;
+  // t - x2 * alpha = x1 * u, weights 1 / t^2.
+  double s11 = 0, b1 = 0;
+  for (const auto& s : large) {
+    const double r = s.ranks, w = 1.0 / (s.seconds * s.seconds);
+    const double x1 = 2.0 * (r - 1.0) / r * s.bytes, x2 = 2.0 * (r - 1.0) * static_cast<double>(s.messages);
+    s11 += w * x1 * x1;
+    b1 += w * x1 * (s.seconds - x2 * fit.link.alpha_s);
+  }
+  if (!(b1 > 0)) throw std::runtime_error("the fitted bandwidth is not positive: the latency explains the large sizes");
+  fit.link.bandwidth = s11 / b1;
+  for (const auto& s : large)
+    fit.max_relative_error =
+        std::max(fit.max_relative_error,
+                 std::abs(RingAllreduceSeconds(fit.link, s.bytes, s.ranks, s.messages) - s.seconds) / s.seconds);
+  return fit;
+}
+
 StepPrediction PredictStep(double compute_s, const LinkModel& link, double bytes, int64_t messages, int ranks,
                            double backward_fraction, double last_bucket_bytes) {
   if (!(compute_s > 0)) throw std::invalid_argument("compute time must be > 0 s, got " + std::to_string(compute_s));

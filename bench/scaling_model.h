@@ -58,6 +58,15 @@ struct LinkFit {
 // not positive.
 LinkFit FitLink(const std::vector<AllreduceSample>& samples);
 
+// The two regimes of a measured sweep, each fitted where it dominates: the latency from the small sizes
+// (bytes <= latency_max_bytes: FitLink's alpha), the bandwidth from the large ones (bytes >=
+// bandwidth_min_bytes, beyond the caches, the regime of a gradient buffer) with that latency subtracted,
+// by the same relative least squares. max_relative_error is over the large sizes (what the model predicts:
+// in-cache sizes run faster than the one link says). Throws as FitLink, and std::invalid_argument when a
+// regime has no sample.
+LinkFit FitLinkTwoRegimes(const std::vector<AllreduceSample>& samples, double latency_max_bytes,
+                          double bandwidth_min_bytes);
+
 struct StepPrediction {
   int ranks = 1;
   double compute_s = 0, allreduce_s = 0, step_s = 0, efficiency = 1;

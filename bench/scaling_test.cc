@@ -88,6 +88,30 @@ TEST(ScalingModel, FitRecoversLatencyAndBandwidth) {
   EXPECT_NEAR(FitLink(four).link.bandwidth, truth.bandwidth, 1e-9 * truth.bandwidth);
 }
 
+// A sweep whose small sizes run from cache (10 GB/s) and whose large ones from memory (2 GB/s): the
+// two-regime fit takes the latency from the first and the bandwidth from the second, exactly.
+TEST(ScalingModel, TwoRegimeFitTakesLatencyFromSmallAndBandwidthFromLargeSizes) {
+  const LinkModel cache{5e-6, 10e9}, memory{5e-6, 2e9};
+  std::vector<AllreduceSample> samples;
+  for (double mb : {0.004, 0.064, 1.0})
+    samples.push_back({mb * 1e6, 2, 1, RingAllreduceSeconds(cache, mb * 1e6, 2, 1)});
+  for (double mb : {4.0})  // between the regimes: used by neither
+    samples.push_back({mb * 1e6, 2, 1, 1.0});
+  for (double mb : {16.0, 64.0, 316.0}) {
+    const int64_t messages = AllreduceMessages(static_cast<int64_t>(mb * 1e6 / 4), int64_t{1} << 22);
+    samples.push_back({mb * 1e6, 2, messages, RingAllreduceSeconds(memory, mb * 1e6, 2, messages)});
+  }
+  const LinkFit f = FitLinkTwoRegimes(samples, 1e6, 16e6);
+  EXPECT_NEAR(f.link.alpha_s, 5e-6, 1e-15);
+  EXPECT_NEAR(f.link.bandwidth, 2e9, 1e-6 * 2e9);
+  EXPECT_LT(f.max_relative_error, 1e-9);
+  // One fit over everything is pulled to neither regime's bandwidth.
+  const LinkFit one = FitLink(samples);
+  EXPECT_GT(std::abs(one.link.bandwidth - 2e9), 0.1 * 2e9);
+  EXPECT_THROW(FitLinkTwoRegimes(samples, 1e6, 400e6), std::invalid_argument);   // no large sample
+  EXPECT_THROW(FitLinkTwoRegimes(samples, 0.01e6, 16e6), std::invalid_argument);  // one small sample
+}
+
 TEST(ScalingModel, FitRefusesWhatItCannotSeparate) {
   EXPECT_THROW(FitLink({{1e6, 2, 1, 1e-3}}), std::invalid_argument);
   // Same bytes per message: latency and bandwidth are not separable.
