@@ -35,6 +35,9 @@ DEFINE_string(bandwidths, "10,25,100", "bench scaling: network line rates (Gbit/
 DEFINE_double(latency_us, -1,
               "bench scaling: latency alpha of one ring step of the predicted networks, microseconds (< 0: the TCP "
               "loopback fit's, a lower bound: a real network adds its wire and switch latency)");
+DEFINE_double(compute_s, 0,
+              "bench scaling: a step's compute (multi-view stage, s) to plan with instead of this machine's measured "
+              "one, e.g. a faster node's `rdvo bench train-rank` step; the consecutive-view stage scales with it");
 DEFINE_int32(max_ranks, 256, "bench scaling: the prediction table covers 2, 4, 8, ... up to this many ranks");
 DEFINE_string(schedule_ranks, "8,32,128", "bench scaling: rank counts of the projected schedule wall time");
 DEFINE_string(train_split, "",
@@ -88,6 +91,7 @@ int BenchScaling(int argc, char** argv) {
     o.train_warmup = FLAGS_warmup;
     o.bandwidths_gbit = NumberList<double>("bandwidths", FLAGS_bandwidths);
     o.latency_s = FLAGS_latency_us < 0 ? -1 : FLAGS_latency_us * 1e-6;
+    o.compute_s = FLAGS_compute_s;
     o.max_ranks = FLAGS_max_ranks;
     o.schedule_ranks = NumberList<int>("schedule-ranks", FLAGS_schedule_ranks);
     o.split_file = FLAGS_train_split.empty() ? RDVO_SOURCE_DIR "/../shared/data/splits/eigen_zhou_train_files.txt"

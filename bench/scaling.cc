@@ -74,8 +74,11 @@ json ReadJson(const std::string& path) {
 }
 
 std::string MpirunPrefix(const ScalingBenchOptions& o, int ranks, train::MpiTransport transport) {
+  // Each rank on a core of its own where there are enough: two ranks sharing a core hand every message
+  // over through the scheduler (a 4 ms tick per small allreduce measured on the loaded 2-core machine).
+  const bool own_cores = sysconf(_SC_NPROCESSORS_ONLN) >= ranks;
   std::string cmd = "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 " + ShellQuote(o.mpirun) + " -np " +
-                    std::to_string(ranks) + " --oversubscribe --bind-to none";
+                    std::to_string(ranks) + (own_cores ? " --bind-to core" : " --oversubscribe --bind-to none");
   for (const auto& a : train::MpirunTransportArgs(transport)) cmd += " " + a;
   return cmd + " -x OMP_NUM_THREADS=" + std::to_string(o.threads);
 }
@@ -193,6 +196,14 @@ std::string Duration(double s) {
   return b;
 }
 
+// The 1-minute load average (/proc/loadavg); -1 when unreadable.
+double LoadAverage() {
+  std::ifstream in("/proc/loadavg");
+  double load = -1;
+  in >> load;
+  return load;
+}
+
 }  // namespace
 
 void ScalingBenchOptions::Check() const {
@@ -212,6 +223,7 @@ void ScalingBenchOptions::Check() const {
     if (r < 1) fail("--schedule-ranks must list rank counts >= 1, got " + std::to_string(r));
   if (!(backward_fraction >= 0 && backward_fraction <= 1))
     fail("--backward-fraction must be in [0, 1], got " + std::to_string(backward_fraction));
+  if (!(compute_s >= 0)) fail("--compute-s must be >= 0 (0 = measured), got " + std::to_string(compute_s));
   if (split_file.empty() || !fs::is_regular_file(split_file)) fail("--train-split: no file '" + split_file + "'");
   if (rdvo_bin.empty()) fail("the rdvo binary to launch is not set");
 }
@@ -232,7 +244,8 @@ void RunAllreduceWorker(const train::Communicator& comm, const AllreduceWorkerOp
   for (const int64_t n : o.floats) {
     for (int i = 0; i < o.warmup; ++i) comm.AllreduceSum(buffer.data(), n, kChunk);
     std::vector<double> times;
-    for (int i = 0; i < o.repeats; ++i) {
+    const int repeats = 4 * n <= kLatencyMaxBytes ? 10 * o.repeats : o.repeats;
+    for (int i = 0; i < repeats; ++i) {
       comm.Barrier();
       const auto t0 = std::chrono::steady_clock::now();
       comm.AllreduceSum(buffer.data(), n, kChunk);
@@ -346,15 +359,17 @@ int RunScalingBenchmark(const ScalingBenchOptions& o) {
     }
   } cleanup{tmp};
 
+  const double load_start = LoadAverage();
   std::string isa;
   for (const auto& f : cpu.at("isa")) isa += " " + f.get<std::string>();
   std::printf("rdvo bench scaling: config %s %dx%d, window T=%d, loss preset %s (%s), %d thread(s) per rank\n"
               "CPU: %s (family %s), %d cores, ISA:%s\n"
               "fused allreduce buffer: %.3f M parameters + %.3f M buffers = %.1f MB float32, %lld MPI_Allreduce "
-              "call(s) of <= %lld floats (rdvo's chunk)\n\n",
+              "call(s) of <= %lld floats (rdvo's chunk)\nload average at the start: %.2f\n\n",
               c.name.c_str(), c.height, c.width, o.seq_len, o.train_preset.c_str(), o.mode.c_str(), o.threads,
               cpu.at("model").get<std::string>().c_str(), cpu.at("family").get<std::string>().c_str(), cpu.at("cores").get<int>(), isa.c_str(), buffer.parameters / 1e6,
-              buffer.buffers / 1e6, bytes / kMB, static_cast<long long>(messages), static_cast<long long>(kChunk));
+              buffer.buffers / 1e6, bytes / kMB, static_cast<long long>(messages), static_cast<long long>(kChunk),
+              load_start);
   std::fflush(stdout);
 
   // 1. Allreduce sweeps.
@@ -429,11 +444,14 @@ int RunScalingBenchmark(const ScalingBenchOptions& o) {
   // 3. Predictions.
   const std::vector<int> ranks = PowersOfTwoRanks(o.max_ranks);
   const double alpha = o.latency_s >= 0 ? o.latency_s : tcp.fit.link.alpha_s;
+  // --compute-s plans for another machine: it replaces the multi-view step, the consecutive-view step scales with it.
+  const double plan_compute = o.compute_s > 0 ? o.compute_s : compute;
+  const double plan_consecutive = consecutive.step_median_s * plan_compute / compute;
   json predictions = json::object();
   std::printf("3. predicted step, ring allreduce of the %.1f MB buffer at the stated bandwidths, latency alpha %.1f us "
-              "per ring step (%s), compute %.3f s (multi-view stage), no overlap (rdvo: one fused allreduce after "
-              "backward)\n",
-              bytes / kMB, alpha * 1e6, o.latency_s >= 0 ? "--latency-us" : "the TCP loopback fit's", compute);
+              "per ring step (%s), compute %.3f s (%s), no overlap (rdvo: one fused allreduce after backward)\n",
+              bytes / kMB, alpha * 1e6, o.latency_s >= 0 ? "--latency-us" : "the TCP loopback fit's", plan_compute,
+              o.compute_s > 0 ? "--compute-s" : "the multi-view step measured above");
   std::printf("%6s", "ranks");
   for (double g : o.bandwidths_gbit) std::printf(" | %5.0f Gbit/s: t_ar s  step s   eff  ovl", g);
   std::printf("\n");
@@ -441,7 +459,7 @@ int RunScalingBenchmark(const ScalingBenchOptions& o) {
     std::printf("%6d", r);
     for (double g : o.bandwidths_gbit) {
       const LinkModel link{alpha, GbitToBytesPerSecond(g)};
-      const StepPrediction p = PredictStep(compute, link, bytes, messages, r, o.backward_fraction, last_bucket);
+      const StepPrediction p = PredictStep(plan_compute, link, bytes, messages, r, o.backward_fraction, last_bucket);
       predictions[std::to_string(static_cast<int>(g))].push_back(StepJson(p));
       std::printf(" | %19.3f %7.3f %4.0f%% %3.0f%%", p.allreduce_s, p.step_s, 100 * p.efficiency,
                   100 * p.overlap_efficiency);
@@ -469,8 +487,8 @@ int RunScalingBenchmark(const ScalingBenchOptions& o) {
   auto schedule_seconds = [&](int r, const LinkModel* link) {
     const int64_t steps = StepsPerEpoch(split.windows, r, batch);
     double t = 0;
-    for (const auto& [n_epochs, step_compute] : {std::make_pair(consecutive_epochs, consecutive.step_median_s),
-                                                 std::make_pair(epochs - consecutive_epochs, multi.step_median_s)}) {
+    for (const auto& [n_epochs, step_compute] : {std::make_pair(consecutive_epochs, plan_consecutive),
+                                                 std::make_pair(epochs - consecutive_epochs, plan_compute)}) {
       const double step = batch * step_compute + (link && r > 1 ? RingAllreduceSeconds(*link, bytes, r, messages) : 0.0);
       t += static_cast<double>(n_epochs) * steps * step;
     }
@@ -498,7 +516,10 @@ int RunScalingBenchmark(const ScalingBenchOptions& o) {
     std::printf(" | %16s\n", Duration(schedule_seconds(r, nullptr)).c_str());
     schedule.push_back(row);
   }
-  std::printf("\nloopback TCP is not a network: its fit only gives the software latency used above; the network rows "
+  const double load_end = LoadAverage();
+  std::printf("\nload average at the end: %.2f (every other runnable process on this machine inflates the times above)\n",
+              load_end);
+  std::printf("loopback TCP is not a network: its fit only gives the software latency used above; the network rows "
               "use the stated line rates as the ring's per-link bandwidth (no protocol overhead, no congestion).\n");
 
   if (!o.out_json.empty()) {
@@ -521,6 +542,7 @@ int RunScalingBenchmark(const ScalingBenchOptions& o) {
         {"train_preset", o.train_preset},
         {"mode", o.mode},
         {"cpu", cpu},
+        {"load_average", {{"start", load_start}, {"end", load_end}}},
         {"buffer", {{"parameters", buffer.parameters}, {"buffers", buffer.buffers}, {"bytes", bytes},
                     {"messages", messages}, {"chunk_floats", kChunk}}},
         {"allreduce", sweeps_json},
@@ -535,6 +557,8 @@ int RunScalingBenchmark(const ScalingBenchOptions& o) {
          {{"formula", "t_ar(R) = 2(R-1)/R * bytes / bandwidth + 2(R-1) * alpha * messages; step = compute + t_ar"},
           {"overlap", "not built; overlap_* = bound with backward_fraction of the compute hiding allreduce time"},
           {"alpha_s", alpha},
+          {"compute_s", plan_compute},
+          {"compute_consecutive_s", plan_consecutive},
           {"backward_fraction", o.backward_fraction},
           {"predictions_by_gbit", predictions}}},
         {"schedule",

@@ -40,6 +40,7 @@ struct ScalingBenchOptions {
   int train_iters = 3, train_warmup = 1;               // timed / untimed Trainer steps per run
   std::vector<double> bandwidths_gbit = {10, 25, 100};
   double latency_s = -1;           // alpha of the predicted networks; < 0 = the TCP-loopback fit's
+  double compute_s = 0;            // > 0: the multi-view step to plan with (another machine); 0 = measured
   int max_ranks = 256;
   std::vector<int> schedule_ranks = {8, 32, 128};
   std::string split_file;          // KITTI split list ("<date>/<drive> <frame> <l|r>" lines)
@@ -63,7 +64,9 @@ struct AllreduceWorkerOptions {
   void Check() const;
 };
 // One rank of the allreduce sweep (collective: every rank of the job calls it). Per size: `warmup`
-// untimed calls, then `repeats` timed ones, each after a barrier, the slowest rank's time; rank 0 writes
+// untimed calls, then `repeats` timed ones (10 x as many up to 1 MB: microseconds each, and more tries
+// find one that no other process on a loaded machine preempted), each after a barrier, the slowest
+// rank's time; rank 0 writes
 // {"points": [{"floats", "bytes", "messages", "median_s", "min_s", "times_s"}], "transport": {...}}.
 void RunAllreduceWorker(const train::Communicator& comm, const AllreduceWorkerOptions& options);
 
