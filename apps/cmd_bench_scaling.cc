@@ -31,6 +31,9 @@ DEFINE_string(sizes_mb, "0.004,0.064,1,4,16,64,256",
               "then the buffer itself");
 DEFINE_int32(repeats, 10, "bench scaling, allreduce-rank: timed allreduces per size (their median is used)");
 DEFINE_int32(ar_warmup, 2, "bench scaling, allreduce-rank: untimed allreduces per size before the timed ones");
+DEFINE_double(bandwidth_min_mb, 64,
+              "bench scaling: the bandwidth is fitted to the sizes from this many MB up (beyond the caches; capped at "
+              "the full buffer), the latency to those up to 1 MB");
 DEFINE_string(bandwidths, "10,25,100", "bench scaling: network line rates (Gbit/s) of the predicted tables");
 DEFINE_double(latency_us, -1,
               "bench scaling: latency alpha of one ring step of the predicted networks, microseconds (< 0: the TCP "
@@ -87,6 +90,7 @@ int BenchScaling(int argc, char** argv) {
     o.sizes_mb = NumberList<double>("sizes-mb", FLAGS_sizes_mb);
     o.repeats = FLAGS_repeats;
     o.warmup = FLAGS_ar_warmup;
+    o.bandwidth_min_mb = FLAGS_bandwidth_min_mb;
     o.train_iters = FLAGS_iters;
     o.train_warmup = FLAGS_warmup;
     o.bandwidths_gbit = NumberList<double>("bandwidths", FLAGS_bandwidths);

@@ -32,9 +32,9 @@ namespace {
 
 constexpr int64_t kChunk = int64_t{1} << 22;  // train::Communicator::AllreduceSum's floats per MPI call
 constexpr double kMB = 1e6;
-// The fit's regimes (bench/scaling_model.h FitLinkTwoRegimes): latency from the sizes up to 1 MB,
-// bandwidth from 16 MB up (beyond the caches; or the full buffer when it is smaller).
-constexpr double kLatencyMaxBytes = 1e6, kBandwidthMinBytes = 16e6;
+// The latency regime of the fit (bench/scaling_model.h FitLinkTwoRegimes): the sizes up to 1 MB. The
+// bandwidth regime starts at ScalingBenchOptions::bandwidth_min_mb (or at the full buffer when smaller).
+constexpr double kLatencyMaxBytes = 1e6;
 
 double Median(std::vector<double> v) {
   if (v.empty()) throw std::invalid_argument("median of no values");
@@ -223,6 +223,7 @@ void ScalingBenchOptions::Check() const {
     if (r < 1) fail("--schedule-ranks must list rank counts >= 1, got " + std::to_string(r));
   if (!(backward_fraction >= 0 && backward_fraction <= 1))
     fail("--backward-fraction must be in [0, 1], got " + std::to_string(backward_fraction));
+  if (!(bandwidth_min_mb > 1)) fail("--bandwidth-min-mb must be > 1 (the latency regime ends at 1 MB)");
   if (!(compute_s >= 0)) fail("--compute-s must be >= 0 (0 = measured), got " + std::to_string(compute_s));
   if (split_file.empty() || !fs::is_regular_file(split_file)) fail("--train-split: no file '" + split_file + "'");
   if (rdvo_bin.empty()) fail("the rdvo binary to launch is not set");
@@ -383,7 +384,7 @@ int RunScalingBenchmark(const ScalingBenchOptions& o) {
   sizes.erase(std::unique(sizes.begin(), sizes.end()), sizes.end());
   if (sizes.size() < 2) sizes.insert(sizes.begin(), std::max<int64_t>(1, floats / 16));  // two sizes to fit
   std::vector<TransportSweep> sweeps;
-  const double bandwidth_min = std::min(kBandwidthMinBytes, bytes);
+  const double bandwidth_min = std::min(o.bandwidth_min_mb * kMB, bytes);
   for (const auto t : {train::MpiTransport::kSharedMemory, train::MpiTransport::kTcp})
     sweeps.push_back(SweepAllreduce(o, t, sizes, bandwidth_min, tmp));
   const TransportSweep& shm = sweeps[0];

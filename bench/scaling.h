@@ -37,6 +37,9 @@ struct ScalingBenchOptions {
   // MB = 1e6 bytes; those below the full buffer, then the buffer. 4 KB and 64 KB pin the latency.
   std::vector<double> sizes_mb = {0.004, 0.064, 1, 4, 16, 64, 256};
   int repeats = 10, warmup = 2;                        // timed / untimed allreduces per size
+  // The fit's bandwidth regime: sizes from here up (beyond the caches; 16 MB in one call still ran 2-3x
+  // faster than 64 MB on the 2-core EPYC). The latency regime is the sizes up to 1 MB.
+  double bandwidth_min_mb = 64;
   int train_iters = 3, train_warmup = 1;               // timed / untimed Trainer steps per run
   std::vector<double> bandwidths_gbit = {10, 25, 100};
   double latency_s = -1;           // alpha of the predicted networks; < 0 = the TCP-loopback fit's
