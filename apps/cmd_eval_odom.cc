@@ -10,6 +10,8 @@
 #include <vector>
 
 #include "apps/command.h"
+#include "eval/infer.h"
+#include "eval/metric_scale.h"
 #include "eval/odom_metrics.h"
 #include "eval/plot.h"
 #include "geometry/pose_io.h"
@@ -22,6 +24,12 @@ DEFINE_string(gt_format, "auto", "Format of --gt: auto | kitti | kitti13 | tum")
 DEFINE_string(pred_format, "auto", "Format of --pred: auto | kitti | kitti13 | tum");
 DEFINE_string(plot, "", "Folder for plots: <seq>_traj.{png,svg} (top view x-z) and <seq>_err.{png,svg}");
 DECLARE_bool(json);  // --json: print JSON instead of the table (defined once in the binary)
+DECLARE_double(camera_height);  // shared (apps/shared_flags.cc)
+DECLARE_string(calib);          // shared: with --camera-height, K of the --pred-depth maps (rdvo infer's calib.txt)
+DEFINE_string(pred_depth, "", "With --camera-height: the depth maps of the --pred trajectory, one per pose (rdvo infer's "
+              "depth/ folder, comma-separated per sequence)");
+DECLARE_int32(scale_window);  // shared (apps/shared_flags.cc)
+DECLARE_double(ground_min_inlier_ratio);  // shared (apps/shared_flags.cc)
 
 namespace {
 
@@ -75,10 +83,31 @@ int Run(int argc, char** argv) {
     const auto gt_format = geometry::ParsePoseFormat(FLAGS_gt_format);
     const auto pred_format = geometry::ParsePoseFormat(FLAGS_pred_format);
     if (!FLAGS_plot.empty()) fs::create_directories(FLAGS_plot);
+    const std::vector<std::string> depths = cli::SplitList(FLAGS_pred_depth);
+    if (FLAGS_camera_height > 0) {
+      // Metric scale without ground truth: each step scaled by its frame's ground plane, then scored
+      // without a fitted scale (--align none or 6dof).
+      if (depths.size() != preds.size())
+        throw std::invalid_argument("--camera-height needs --pred-depth with one depth folder per --pred file");
+      if (FLAGS_calib.empty()) throw std::invalid_argument("--camera-height needs --calib (K of the --pred-depth maps)");
+      if (options.align == eval::Alignment::kScale || options.align == eval::Alignment::k7Dof)
+        throw std::invalid_argument("--camera-height sets the scale: use --align none or 6dof");
+    } else if (!depths.empty()) {
+      throw std::invalid_argument("--pred-depth is only used with --camera-height");
+    }
     std::vector<eval::OdomResult> results;
     for (size_t i = 0; i < gts.size(); ++i) {
       const auto gt = geometry::ReadPoseFile(gts[i], gt_format);
-      const auto pred = geometry::ReadPoseFile(preds[i], pred_format);
+      auto pred = geometry::ReadPoseFile(preds[i], pred_format);
+      if (FLAGS_camera_height > 0) {
+        geometry::GroundPlaneOptions go;
+        go.min_inlier_ratio = FLAGS_ground_min_inlier_ratio;
+        const auto scaled = eval::ScaleTrajectoryByGroundPlane(pred.T_world_cam, depths[i], eval::ReadCalibration(FLAGS_calib),
+                                                               FLAGS_camera_height, FLAGS_scale_window, go);
+        pred.T_world_cam = scaled.T_world_cam;
+        std::fprintf(stderr, "%s: ground-plane scale from %ld of %zu depth maps (camera height %g m)\n",
+                     preds[i].c_str(), static_cast<long>(scaled.fits_ok), scaled.scales.size(), FLAGS_camera_height);
+      }
       results.push_back(eval::EvaluateOdometry(gt, pred, options, labels[i]));
       if (!FLAGS_plot.empty()) Plot(results.back(), FLAGS_plot);
     }
@@ -101,5 +130,6 @@ int Run(int argc, char** argv) {
 
 RDVO_REGISTER_COMMAND("eval-odom", "Score a trajectory with the KITTI odometry devkit metrics, ATE and RPE",
                       "rdvo eval-odom --gt FILE[,FILE..] --pred FILE[,FILE..] [--seq 09,10] "
-                      "[--align none|scale|6dof|7dof] [--plot DIR] [--json]",
+                      "[--align none|scale|6dof|7dof] [--plot DIR] [--json] "
+                      "[--camera-height M --pred-depth DIR --calib FILE]",
                       Run);

@@ -23,9 +23,8 @@ DEFINE_double(fov, 0, "Horizontal field of view in degrees of a camera without -
               "else 81.4, KITTI's, with a warning); stated in infer.json");
 DEFINE_int32(every, 0, "Keep every N-th source frame (0 = auto: round(fps / 10) for videos above 15 fps, else all)");
 DECLARE_double(camera_height);  // shared (apps/shared_flags.cc)
-DEFINE_int32(scale_window, 10, "With --camera-height: frames of the causal median of the per-frame scales");
-DEFINE_double(ground_min_inlier_ratio, 0.3, "With --camera-height: a frame's ground-plane fit counts when the plane "
-              "holds this share of the lower image region's points (lower it for roads full of cars)");
+DECLARE_int32(scale_window);  // shared (apps/shared_flags.cc)
+DECLARE_double(ground_min_inlier_ratio);  // shared (apps/shared_flags.cc)
 DECLARE_string(checkpoint);  // --checkpoint DIR (defined once in the binary)
 DECLARE_string(out);         // --out DIR (defined once in the binary)
 

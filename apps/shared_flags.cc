@@ -17,7 +17,10 @@ DEFINE_string(checkpoint, "", "Model checkpoint directory (model.pt + config.jso
 DEFINE_double(camera_height, 0,
               "Metres from the camera to the road (KITTI: 1.65): metric scale from the ground plane of the predicted "
               "depth, no ground truth needed (infer: metric depth + trajectory, per-frame scales in out/scale.txt; "
-              "eval-depth --split: instead of median scaling, with the scale error against it). 0 = off");
+              "eval-depth --split and eval-odom (with --pred-depth): instead of median scaling, with the scale error against it). 0 = off");
+DEFINE_double(ground_min_inlier_ratio, 0.3, "With --camera-height (infer, eval-odom): a frame's ground-plane fit counts "
+              "when the plane holds this share of the lower image region's points (lower it for roads full of cars)");
+DEFINE_int32(scale_window, 10, "With --camera-height (infer, eval-odom): frames of the causal median of the per-frame scales");
 RDVO_SHARED(checkpoint, "infer,export,eval-depth");
 DEFINE_string(config, "",
               "Model config: paper | official | small | tiny (bench: comma-separated list, default tiny,small; "

@@ -366,6 +366,18 @@ TEST_F(EvalCli, InferOnAHighFrameRateVideoWithoutCalibration) {
   }
   EXPECT_EQ(frames, 12);
   EXPECT_GT(scaled_frames, 6) << "the scaling path was not exercised";
+  // eval-odom --camera-height re-scales the unscaled run's trajectory from its depth maps: infer's metric
+  // trajectory again (from the float .npy depth), scored against it with no alignment.
+  const CommandResult odom = RunCommand(
+      RdvoBin() + " eval-odom --json --align none --gt " + Q(tmp_ / "metric" / "poses_kitti.txt") + " --pred " +
+      Q(tmp_ / "fov" / "poses_kitti.txt") + " --camera-height 1.65 --scale-window 3 --ground-min-inlier-ratio 0.15 " +
+      "--pred-depth " + Q(tmp_ / "fov" / "npy") + " --calib " + Q(tmp_ / "metric" / "calib.txt"));  // the metric run's K (81.4 deg; the nets ignore K)
+  ASSERT_EQ(odom.exit_code, 0) << odom.output;
+  EXPECT_NE(odom.output.find("ground-plane scale from"), std::string::npos) << odom.output;
+  const nlohmann::json oj = nlohmann::json::parse(odom.output.substr(odom.output.find('{')));
+  double path = 0;
+  for (size_t f = 1; f < metric.size(); ++f) path += (metric[f].block<3, 1>(0, 3) - metric[f - 1].block<3, 1>(0, 3)).norm();
+  EXPECT_LT(oj["sequences"][0]["ate_m"].get<double>(), 0.01 * path) << odom.output;
   // Bad combinations are refused with one message.
   const CommandResult both = RunCommand(RdvoBin() + " infer --checkpoint " + Q(ckpt) + " --input " + Q(fast) +
                                         " --out " + Q(tmp_ / "bad") + " --fov 60 --calib " + Q(tmp_ / "none.txt"));

@@ -20,6 +20,7 @@
 #include "eval/depth_metrics.h"
 #include "eval/npy.h"
 #include "geometry/direct_align.h"
+#include "eval/metric_scale.h"
 #include "geometry/ground_plane.h"
 #include "geometry/pose_io.h"
 #include "geometry/se3.h"
@@ -412,23 +413,17 @@ InferSummary RunInference(const InferOptions& options) {
     if (metric) {
       // The ground plane in this frame's predicted depth; the scale is the causal median of the last
       // --scale-window fits (1 until the first fit succeeds, flagged in scale.txt).
-      const Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> d(
-          depth.ptr<float>(), depth.rows, depth.cols);
       const Eigen::Matrix3d K_net = ScaleIntrinsics(*K_src, src_size->width, src_size->height, cfg.width, cfg.height);
       geometry::GroundPlaneOptions go;
       go.min_inlier_ratio = options.ground_min_inlier_ratio;
-      const geometry::GroundPlaneFit fit = geometry::FitGroundPlane(d, K_net, go);
-      const double smoothed = metric->Update(fit);
-      scale = std::isfinite(smoothed) ? smoothed : 1.0;
-      scale_lines << frame.name << " " << (fit.ok ? options.camera_height / fit.height : NAN) << " " << scale << " "
-                  << fit.inliers << " " << fit.points << (std::isfinite(smoothed) ? "" : " unscaled") << "\n";
-      if (fit.ok) ++fits_ok;
+      const FrameScale s = NextFrameScale(depth, K_net, go, &*metric);
+      scale = s.applied;
+      scale_lines << frame.name << " " << s.per_frame << " " << scale << " " << s.fit.inliers << " " << s.fit.points
+                  << (s.unscaled ? " unscaled" : "") << "\n";
+      if (s.fit.ok) ++fits_ok;
       depth *= scale;
     }
-    // The trajectory at the frame's scale: T_world_t = T_world_{t-1} * [R, scale * t] of T_{t-1}_t.
-    Eigen::Matrix4d T_rel = r.T_prev_cur;
-    T_rel.block<3, 1>(0, 3) *= scale;
-    T_world_scaled = T_world_scaled * T_rel;
+    T_world_scaled = ScaledStep(T_world_scaled, r.T_prev_cur, scale);
     // Per-frame outputs are renamed into place but not fsync'd (a rerun regenerates them; a sync per
     // frame would cost more than the network on a slow disk). The trajectory and infer.json are synced.
     constexpr auto kPerFrame = files::Durability::kNoSync;
