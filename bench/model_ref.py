@@ -30,6 +30,12 @@ DEFAULTS = dict(
     pose_kernels=[3] * 7, pose_scale=0.01, bn_scale=True, tf_same_padding=False, depth_head="rdvo")
 
 
+def zero_pad(x, pads):
+    """F.pad(x, pads) with zeros (pads in F.pad's order). model/onnx_export.py swaps in a Concat-based
+    version, since OpenCV 4.6's ONNX importer cannot read the Pad node torch 1.13 exports for it."""
+    return F.pad(x, pads)
+
+
 def scaled(cfg, c):
     return max(1, int(math.floor(c * cfg["width_mult"] + 0.5)))  # round half away from zero, like lround
 
@@ -69,7 +75,7 @@ class ConvNormAct(nn.Module):
             out = -(-n // self.stride)
             total = max((out - 1) * self.stride + self.k - n, 0)
             pads += [total // 2, total - total // 2]
-        return F.conv2d(F.pad(x, pads), self.conv.weight, self.conv.bias, stride=self.stride)
+        return F.conv2d(zero_pad(x, pads), self.conv.weight, self.conv.bias, stride=self.stride)
 
     def forward(self, x):
         y = self.tf_same_conv(x) if self.tf_same else self.conv(x)
@@ -109,7 +115,7 @@ class ConvLSTMCell(nn.Module):
 def crop_or_pad(x, h, w):
     x = x[:, :, :h, :w]
     if x.shape[2] < h or x.shape[3] < w:
-        x = F.pad(x, (0, w - x.shape[3], 0, h - x.shape[2]))
+        x = zero_pad(x, (0, w - x.shape[3], 0, h - x.shape[2]))
     return x
 
 

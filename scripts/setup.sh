@@ -18,7 +18,7 @@ pkgs=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libzip-dev
   libopenblas0-openmp
-  python3-torch python3-numpy
+  python3-torch python3-numpy python3-onnx
   strace
   slurm-wlm munge
 )
