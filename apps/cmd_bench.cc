@@ -40,7 +40,7 @@ DEFINE_int32(iters, 3, "bench model: timed repetitions (after --warmup)");
 DEFINE_int32(warmup, 1, "bench model: untimed repetitions first");
 DEFINE_double(width_mult, 0, "bench model: width multiplier override (0 = the preset's)");
 DEFINE_bool(python, false, "bench model: also run bench/model_ref.py (Python torch eager) with the same settings");
-DEFINE_string(python_bin, "/usr/bin/python3", "bench model/train/gemm: Python interpreter with torch");
+DECLARE_string(python_bin);  // apps/shared_flags.cc
 DEFINE_bool(python_tuned, true, "bench train: also run Python with rdvo's malloc settings (model/runtime.h)");
 DEFINE_int32(profile, 0, "bench train: also print the top-K ops by self time of one profiled step (both sides)");
 DEFINE_string(train_preset, "paper", "bench train/gemm/scaling: loss preset (paper | official), multi-view stage");

@@ -11,8 +11,13 @@
 
 DEFINE_string(out, "",
               "Output path (preprocess: shards + manifest.json; synth: KITTI odometry layout; train: run dir; "
-              "infer: predictions; export: the .pt file; inspect: --dump-window folder; demo: default demo_out)");
+              "infer: predictions; export: the .pt file, or the folder for --format onnx|torchscript; inspect: "
+              "--dump-window folder; demo: default demo_out)");
 RDVO_SHARED(out, "preprocess,synth,train,infer,export,inspect,demo,bench");
+DEFINE_string(python_bin, "/usr/bin/python3",
+              "Python interpreter with torch (bench model/train/gemm: the Python references; export --format onnx: "
+              "torch's ONNX exporter, with python3-onnx)");
+RDVO_SHARED(python_bin, "bench,export");
 DEFINE_string(checkpoint, "", "Model checkpoint directory (model.pt + config.json)");
 RDVO_SHARED(checkpoint, "infer,export,eval-depth");
 DEFINE_string(config, "",
