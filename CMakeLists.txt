@@ -47,7 +47,7 @@ add_compile_options(-Wall -Wextra -Wno-unused-parameter -Winvalid-pch)
 
 find_package(Torch REQUIRED)
 find_package(Eigen3 REQUIRED NO_MODULE)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video dnn)  # dnn: tests/export_formats_test
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(MPI REQUIRED COMPONENTS C)
 find_package(nlohmann_json REQUIRED)
@@ -168,7 +168,7 @@ add_subdirectory(bench)
 
 # Tests that run the `rdvo` binary (testing::RdvoBin) build it first: without it they would only skip.
 foreach(t eval_cli_test eval_odom_ref_test preprocess_bad_input_test preprocess_cli_test preprocess_synth_test
-        model_export_test demo_test
+        model_export_test export_formats_test demo_test
         cli_test fault_test)
   if(TARGET ${t})
     add_dependencies(${t} rdvo)

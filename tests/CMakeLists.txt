@@ -4,6 +4,12 @@ rdvo_add_test(skip_report_test SOURCES skip_report_test.cc LIBS rdvo_common TIME
 # `rdvo demo` reduced to seconds, its report checked against the files it wrote (tests/demo_test.cc).
 rdvo_add_test(demo_test SOURCES demo_test.cc LIBS rdvo_common opencv_core opencv_imgcodecs LABELS demo TIMEOUT 300)
 target_include_directories(demo_test PRIVATE ${OpenCV_INCLUDE_DIRS})
+# `rdvo export --format onnx|torchscript` outside rdvo: OpenCV's dnn module and plain LibTorch / Python
+# torch.jit.load stream the exported nets over real KITTI frames against rdvo (label model).
+if(TARGET rdvo_infer)
+  rdvo_add_test(export_formats_test SOURCES export_formats_test.cc TORCH LIBS rdvo_infer opencv_dnn LABELS model
+                TIMEOUT 600)
+endif()
 
 # Real single-node Slurm running both sbatch files (cluster/slurm_test.sh; exit 77 = Slurm absent). All
 # its waits share one budget (about a minute is normal); the timeout adds the cleanup's 2 minutes.
