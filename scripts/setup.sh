@@ -18,7 +18,7 @@ pkgs=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libzip-dev
   libopenblas0-openmp
-  python3-torch python3-numpy
+  python3-torch python3-numpy python3-onnx
   strace
   iproute2  # ip netns + veth: the network-namespace MPI test (train_trainer_mpi_netns_test)
   slurm-wlm munge
