@@ -179,7 +179,8 @@ TEST(Demo, ReducedRunReportsWhatItsFilesSay) {
   // (model/summary_test.cc).
   EXPECT_NE(report.find("checkpoint " + (out / "run" / "ckpt-00000002").string()), std::string::npos) << report;
   EXPECT_NE(report.find("parameters: depth 2605909  pose 2336118  total 4942027"), std::string::npos) << report;
-  EXPECT_NE(report.find("global step 2  skipped steps 0  (world 2, batch 1)"), std::string::npos) << report;
+  EXPECT_NE(report.find("global step 2  skipped steps 0\n"), std::string::npos) << report;
+  EXPECT_NE(report.find("world size 2  global batch 2 (world 2 x batch 1 x accumulate 1)"), std::string::npos) << report;
   // Every stage is listed with its command.
   for (const char* stage : {"| synthesise scenes |", "| synthesise held-out scene |", "| preprocess |", "| inspect shard |",
                             "| train (2 ranks) |", "| inspect checkpoint |", "| infer |", "| evaluate depth |",
