@@ -165,6 +165,26 @@ TEST_F(EvalCli, InferRejectsBadInputs) {
   ExpectCliError("infer --checkpoint " + Q(ckpt) + " --input " + Q(tmp_ / "bad"), {"--out is required"});
 }
 
+// The scene's frames as an MJPG .avi at `fps` (and, with `originals`, each frame as originals/%06d.png);
+// false when this OpenCV has no such writer.
+bool WriteClip(const preprocess::SynthScene& scene, const fs::path& video, double fps, const fs::path& originals = {}) {
+  cv::VideoWriter writer;
+  for (int f = 0; f < scene.num_frames(); ++f) {
+    cv::Mat rgb, bgr;
+    scene.Render(f, &rgb, nullptr);
+    if (f == 0 && !writer.open(video.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps, rgb.size()))
+      return false;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    writer.write(bgr);
+    if (!originals.empty()) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "%06d.png", f);
+      cv::imwrite((originals / name).string(), bgr);
+    }
+  }
+  return true;
+}
+
 // Video input: 12 rendered frames written as MJPG in .avi with cv::VideoWriter. `rdvo infer` on the video
 // gives 12 frames whose outputs are identical to `rdvo infer` on the same frames decoded into a folder
 // (frame k named k), timestamps k / fps; against the lossless originals the depth agrees within the codec's
@@ -179,19 +199,7 @@ TEST_F(EvalCli, InferOnAVideoFileEqualsInferOnItsFrames) {
   const fs::path video = tmp_ / "clip.avi", decoded = tmp_ / "decoded", originals = tmp_ / "originals";
   fs::create_directories(decoded);
   fs::create_directories(originals);
-  {
-    cv::VideoWriter writer(video.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0, cv::Size(208, 64));
-    ASSERT_TRUE(writer.isOpened()) << "no MJPG .avi writer in this OpenCV";
-    for (int f = 0; f < 12; ++f) {
-      cv::Mat rgb, bgr;
-      scene.Render(f, &rgb, nullptr);
-      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-      writer.write(bgr);
-      char name[32];
-      std::snprintf(name, sizeof(name), "%06d.png", f);
-      cv::imwrite((originals / name).string(), bgr);
-    }
-  }
+  ASSERT_TRUE(WriteClip(scene, video, 10.0, originals)) << "no MJPG .avi writer in this OpenCV";
   {
     cv::VideoCapture cap(video.string());
     ASSERT_TRUE(cap.isOpened());
@@ -267,16 +275,8 @@ TEST_F(EvalCli, InferOnAHighFrameRateVideoWithoutCalibration) {
   so.width = 208;
   const preprocess::SynthScene scene(so, 5);
   const fs::path fast = tmp_ / "fast.avi", slow = tmp_ / "slow.avi";
-  for (const auto& [path, fps] : {std::pair<fs::path, double>{fast, 30.0}, {slow, 10.0}}) {
-    cv::VideoWriter writer(path.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps, cv::Size(208, 64));
-    ASSERT_TRUE(writer.isOpened()) << "no MJPG .avi writer in this OpenCV";
-    for (int f = 0; f < 12; ++f) {
-      cv::Mat rgb, bgr;
-      scene.Render(f, &rgb, nullptr);
-      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-      writer.write(bgr);
-    }
-  }
+  for (const auto& [path, fps] : {std::pair<fs::path, double>{fast, 30.0}, {slow, 10.0}})
+    ASSERT_TRUE(WriteClip(scene, path, fps)) << "no MJPG .avi writer in this OpenCV";
   auto infer = [&](const fs::path& input, const fs::path& out, const std::string& extra) {
     const CommandResult r = RunCommand(RdvoBin() + " infer --threads 1 --npy --checkpoint " + Q(ckpt) + " --input " +
                                        Q(input) + " --out " + Q(out) + " " + extra);

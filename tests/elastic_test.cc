@@ -45,13 +45,8 @@ class ElasticTest : public ::testing::Test {
  protected:
   void SetUp() override {
     RDVO_REQUIRE_PREREQUISITE(fs::exists(RdvoBin()), "the rdvo binary at " + RdvoBin());
-    const auto s = RunCommand(RdvoBin() + " synth --out " + Q(tmp_ / "synth") +
-                              " --num-sequences 2 --frames 24 --height 32 --width 104 --seed 3");
-    ASSERT_EQ(s.exit_code, 0) << s.output;
-    const auto p = RunCommand(RdvoBin() + " preprocess --kitti-odom " + Q(tmp_ / "synth") +
-                              " --sequences 00,01 --height 32 --width 104 --seq-len 3 --progress=false --out " +
-                              Q(tmp_ / "shards"));
-    ASSERT_EQ(p.exit_code, 0) << p.output;
+    const std::string failure = testing::MakeTinySyntheticShards(tmp_ / "synth", tmp_ / "shards");
+    ASSERT_TRUE(failure.empty()) << failure;
   }
 
   // `rdvo train` on `ranks` ranks (tiny nets with batch norm, 1 thread per rank).

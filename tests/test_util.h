@@ -121,6 +121,22 @@ inline CommandResult RunCommand(const std::string& cmd) {
 
 // Runs a shell command with its stdout redirected to `out` and returns that file parsed as JSON
 // (stderr is in the failure message). A non-zero exit or non-JSON output is a test failure.
+// The fault and elastic tests' data: `rdvo synth` (2 sequences x 24 frames at 32x104, seed 3) into
+// synth_dir, preprocessed into shards_dir with 3-frame windows (44 windows). Returns "" or the failing
+// command's output.
+inline std::string MakeTinySyntheticShards(const std::filesystem::path& synth_dir,
+                                           const std::filesystem::path& shards_dir) {
+  auto q = [](const std::filesystem::path& p) { return "'" + p.string() + "'"; };
+  const auto s = RunCommand(RdvoBin() + " synth --out " + q(synth_dir) +
+                            " --num-sequences 2 --frames 24 --height 32 --width 104 --seed 3");
+  if (s.exit_code != 0) return "rdvo synth failed:\n" + s.output;
+  const auto p = RunCommand(RdvoBin() + " preprocess --kitti-odom " + q(synth_dir) +
+                            " --sequences 00,01 --height 32 --width 104 --seq-len 3 --progress=false --out " +
+                            q(shards_dir));
+  if (p.exit_code != 0) return "rdvo preprocess failed:\n" + p.output;
+  return "";
+}
+
 inline nlohmann::json RunJsonCommand(const std::string& cmd, const std::filesystem::path& out) {
   const CommandResult r = RunCommand("(" + cmd + " > '" + out.string() + "')");
   EXPECT_EQ(r.exit_code, 0) << cmd << "\n" << r.output;
