@@ -17,6 +17,7 @@ pkgs=(
   nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libzip-dev
+  libprotobuf-dev protobuf-compiler libisal-dev python3-protobuf
   libopenblas0-openmp
   python3-torch python3-numpy
   strace
