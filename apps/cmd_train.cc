@@ -100,6 +100,10 @@ DEFINE_double(ckpt_minutes, 10, "train: checkpoint every M minutes of wall time 
               "checkpoint is written at the end and on SIGTERM/SIGUSR1/SIGINT");
 DEFINE_int32(keep_checkpoints, 3, "train: keep the newest N checkpoints in --out (0 = keep all)");
 DEFINE_int64(log_every, 1, "train: progress line every N steps (rank 0)");
+DEFINE_bool(tensorboard, true, "train: TensorBoard event files next to metrics.jsonl (rank 0): every scalar of "
+            "metrics.jsonl and the --tb-image-every depth previews (--notensorboard: off)");
+DEFINE_int64(tb_image_every, 100, "train: TensorBoard depth preview (first frame of rank 0's first window) every N "
+             "steps (0 = none)");
 DEFINE_int64(val_every, 0, "train: with --val-data, depth metrics every N steps (0 = never)");
 DEFINE_bool(shuffle, true, "train: shuffle the windows every epoch (seeded)");
 DEFINE_string(photometric, "",
@@ -177,6 +181,9 @@ int Run(int argc, char** argv) {
     o.keep_checkpoints = FLAGS_keep_checkpoints;
     o.log_every = FLAGS_log_every;
     o.val_every = FLAGS_val_every;
+    o.tensorboard = FLAGS_tensorboard;
+    if (FLAGS_tb_image_every < 0) throw std::invalid_argument("--tb-image-every must be >= 0 (0 = no images)");
+    o.tb_image_every = FLAGS_tb_image_every;
     o.seed = FLAGS_seed;
     o.shuffle = FLAGS_shuffle;
     auto& r = o.loss.reprojection;

@@ -18,6 +18,7 @@
 
 #include "common/atomic_file.h"
 #include "eval/depth_metrics.h"
+#include "eval/depth_preview.h"
 #include "eval/npy.h"
 #include "geometry/direct_align.h"
 #include "geometry/pose_io.h"
@@ -166,16 +167,6 @@ Eigen::Matrix4d MatrixToEigen(const torch::Tensor& T_a_b) {
 
 Eigen::Matrix4d PoseVecToEigen(const torch::Tensor& pose_vec, geometry::RotationParam rotation) {
   return MatrixToEigen(geometry::PoseVecToMatrix(pose_vec.to(torch::kFloat64), rotation));
-}
-
-cv::Mat Preview(const cv::Mat& inv_depth) {
-  std::vector<float> v(inv_depth.begin<float>(), inv_depth.end<float>());
-  std::nth_element(v.begin(), v.begin() + v.size() * 95 / 100, v.end());
-  const double hi = std::max(1e-6f, v[v.size() * 95 / 100]);
-  cv::Mat u8, colour;
-  inv_depth.convertTo(u8, CV_8U, 255.0 / hi);
-  cv::applyColorMap(u8, colour, cv::COLORMAP_MAGMA);
-  return colour;
 }
 
 }  // namespace
@@ -355,7 +346,7 @@ InferSummary RunInference(const InferOptions& options) {
     WriteDepthPng((out / "depth" / (frame.name + ".png")).string(), depth, kPerFrame);
     if (options.write_npy) WriteNpyImage((out / "npy" / (frame.name + ".npy")).string(), depth, kPerFrame);
     if (options.write_preview) {
-      const cv::Mat preview = Preview(inv);
+      const cv::Mat preview = InverseDepthPreview(inv);
       files::WriteViaTempFile((out / "preview" / (frame.name + ".png")).string(), "preview",
                               [&](const std::string& tmp) { return cv::imwrite(tmp, preview); }, kPerFrame);
     }

@@ -14,3 +14,9 @@ target_link_libraries(rdvo_tensorboard PUBLIC rdvo_common protobuf::libprotobuf-
 # The writer: CRC-32C known answers, record framing, a failing file (warned once, never thrown).
 rdvo_add_test(tensorboard_event_writer_test SOURCES event_writer_test.cc LIBS rdvo_tensorboard
   LABELS "train;tensorboard" TIMEOUT 60)
+
+# A real `rdvo train` run under mpirun -np 2 read back by tb_reader.py (python3-protobuf, descriptors and
+# CRC-32C of its own): every scalar against metrics.jsonl, the depth previews, corrupt copies refused,
+# a resumed run's SessionLog START, --notensorboard.
+rdvo_add_test(tensorboard_test SOURCES tensorboard_test.cc LIBS rdvo_common LABELS "train;tensorboard;mpi"
+  TIMEOUT 300)

@@ -24,7 +24,7 @@ endif()
 
 add_library(rdvo_train STATIC ${RDVO_TRAIN_SOURCES})
 rdvo_torch_target(rdvo_train)
-target_link_libraries(rdvo_train PUBLIC ${RDVO_TRAIN_DEPS} MPI::MPI_C nlohmann_json::nlohmann_json)
+target_link_libraries(rdvo_train PUBLIC ${RDVO_TRAIN_DEPS} rdvo_tensorboard MPI::MPI_C nlohmann_json::nlohmann_json)
 # C API only: keep OpenMPI's deprecated C++ bindings (and their link deps) out of C++ includes of mpi.h.
 target_compile_definitions(rdvo_train PUBLIC OMPI_SKIP_MPICXX=1 MPICH_SKIP_MPICXX=1)
 if(TARGET rdvo_preprocess)

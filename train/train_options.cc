@@ -166,8 +166,8 @@ void TrainOptions::Check() const {
   if (consecutive_epochs < 0) fail("consecutive_epochs must be >= 0");
   if (warmup_steps < 0) fail("warmup_steps must be >= 0");
   if (!(lr_min_factor >= 0 && lr_min_factor <= 1)) fail("lr_min_factor must be in [0, 1]");
-  if (max_steps < 0 || ckpt_every < 0 || log_every < 0 || val_every < 0)
-    fail("max_steps, ckpt_every, log_every and val_every must be >= 0");
+  if (max_steps < 0 || ckpt_every < 0 || log_every < 0 || val_every < 0 || tb_image_every < 0)
+    fail("max_steps, ckpt_every, log_every, val_every and tb_image_every must be >= 0");
   if (!(ckpt_minutes >= 0) || !std::isfinite(ckpt_minutes)) fail("ckpt_minutes must be >= 0 (0 = off)");
   if (keep_checkpoints < 0) fail("keep_checkpoints must be >= 0 (0 = keep all)");
   augment.Check();
@@ -184,6 +184,7 @@ json TrainOptions::ToJson() const {
           {"consecutive_epochs", consecutive_epochs},             {"max_steps", max_steps},
           {"ckpt_every", ckpt_every}, {"ckpt_minutes", ckpt_minutes},
           {"keep_checkpoints", keep_checkpoints}, {"log_every", log_every},   {"val_every", val_every},
+          {"tensorboard", tensorboard}, {"tb_image_every", tb_image_every},
           {"seed", seed},           {"shuffle", shuffle},         {"augment", AugmentOptionsToJson(augment)}};
 }
 
@@ -213,6 +214,8 @@ TrainOptions TrainOptions::FromJson(const json& j) {
   o.keep_checkpoints = j.value("keep_checkpoints", 0);
   o.log_every = j.at("log_every").get<int64_t>();
   o.val_every = j.at("val_every").get<int64_t>();
+  o.tensorboard = j.value("tensorboard", true);  // keys added with issue 18
+  o.tb_image_every = j.value("tb_image_every", int64_t{100});
   o.seed = j.at("seed").get<uint64_t>();
   o.shuffle = j.at("shuffle").get<bool>();
   o.augment = AugmentOptionsFromJson(j.value("augment", json::object()));  // absent: no augmentation

@@ -73,6 +73,11 @@ struct TrainOptions {
   uint64_t seed = 1;
   bool shuffle = true;
   bool quiet = false;             // no progress lines (metrics file still written)
+  // TensorBoard event files next to metrics.jsonl (rank 0; tensorboard/event_writer.h): every scalar of
+  // metrics.jsonl at its step, and with tb_image_every > 0 a depth preview every that many steps (the
+  // depth net in eval mode on the first frame of rank 0's first window of the step).
+  bool tensorboard = true;
+  int64_t tb_image_every = 100;
   // Training-time augmentation of every window (pipeline/augment.h: colour jitter, horizontal flip with
   // flip_probability, scale-and-crop with K updated), the same for all frames of a window and a pure
   // function of (seed, epoch, window index). JSON key "augment"; absent (older checkpoints) = none.

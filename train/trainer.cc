@@ -27,10 +27,12 @@
 #include "geometry/se3.h"
 #include "model/checkpoint.h"
 #include "model/sequence.h"
+#include "tensorboard/event_writer.h"
 #ifdef RDVO_HAVE_EVAL
 #include <opencv2/core.hpp>
 
 #include "eval/depth_metrics.h"
+#include "eval/depth_preview.h"
 #endif
 
 namespace rdvo::train {
@@ -352,9 +354,12 @@ Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::sha
     }
     fs::remove(probe, ec);
     RemoveStaleCheckpointTemps(out_dir_);
+    if (options_.tensorboard) tb_ = tensorboard::SummaryWriter::Create(out_dir_);
   }
   comm_.Barrier();
 }
+
+Trainer::~Trainer() = default;
 
 void Trainer::LoadCheckpoint(const std::string& dir) {
   const std::string opt_path = (fs::path(dir) / "optimizer.pt").string();
@@ -509,6 +514,8 @@ Trainer::StepLog Trainer::Step() {
   std::set<std::string> present;
   for (int64_t micro = 0; micro < accumulate; ++micro) {
     const TrainBatch batch = NextBatch(micro);
+    if (micro == 0 && tb_ && options_.tb_image_every > 0 && (global_step_ + 1) % options_.tb_image_every == 0)
+      preview_frame_ = batch.images.select(0, 0).narrow(0, 0, 1).clone();
     if (micro > 0) {
       torch::NoGradGuard no_grad;
       for (size_t k = 0; k < buffers.size(); ++k) buffers[k].copy_(step_buffers[k]);
@@ -616,6 +623,7 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
   if (!log.windows.empty()) line["windows"] = log.windows;
   last_metrics_ = line;
   files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), line.dump());
+  LogTensorBoard(log.step, line);
   if (options_.quiet || options_.log_every == 0 || log.step % options_.log_every != 0) return;
   const int64_t total_steps = TotalSteps();
   const double elapsed = Now() - run_start_;
@@ -634,6 +642,43 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
 
 void Trainer::LogEvent(const json& event) const {
   files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), event.dump());
+}
+
+void Trainer::LogTensorBoard(int64_t step, const json& line) {
+  if (!tb_) return;
+  // Derived from the metrics.jsonl line itself, so that both always hold the same numbers.
+  std::vector<std::pair<std::string, double>> scalars;
+  for (const char* group : {"loss", "val"})
+    if (line.contains(group))
+      for (const auto& [k, v] : line.at(group).items())
+        if (v.is_number()) scalars.emplace_back(std::string(group) + "/" + k, v.get<double>());
+  for (const char* key : {"lr", "step_time", "allreduce_time", "frames_per_s", "epoch", "skipped_steps"})
+    if (line.contains(key) && line.at(key).is_number()) scalars.emplace_back(std::string("train/") + key, line.at(key).get<double>());
+  if (line.contains("step_time") && line.contains("allreduce_time"))
+    scalars.emplace_back("train/allreduce_share", line.at("allreduce_time").get<double>() /
+                                                      std::max(1e-12, line.at("step_time").get<double>()));
+  tb_->AddScalars(step, scalars);
+  if (!tb_error_logged_) {
+    const std::string error = tb_->error();
+    if (!error.empty()) {
+      tb_error_logged_ = true;  // the writer warned on stderr; this keeps it with the run's record
+      LogEvent({{"event", "tensorboard_error"}, {"step", step}, {"error", error}});
+    }
+  }
+}
+
+void Trainer::LogDepthPreview() {
+  if (!tb_ || !preview_frame_.defined()) return;
+#ifdef RDVO_HAVE_EVAL
+  torch::NoGradGuard no_grad;
+  const bool was_training = depth_->is_training();
+  depth_->eval();  // running statistics only: changes no state of the run
+  const torch::Tensor inv = depth_->forward(preview_frame_).first[0][0].to(torch::kFloat).contiguous();
+  if (was_training) depth_->train();
+  const cv::Mat m(static_cast<int>(inv.size(0)), static_cast<int>(inv.size(1)), CV_32F, inv.data_ptr<float>());
+  tb_->AddImage(global_step_, "depth/preview", eval::InverseDepthPreview(m));
+#endif
+  preview_frame_ = torch::Tensor();
 }
 
 std::string Trainer::SaveCheckpoint(CheckpointOrder order) {
@@ -718,6 +763,8 @@ Trainer::Summary Trainer::Run() {
   if (comm_.is_root())
     for (const auto& event : pending_events_) LogEvent(event);  // e.g. elastic_resume (LoadCheckpoint)
   pending_events_.clear();
+  // TensorBoard drops what older event files hold from this step on (steps a resumed run redoes).
+  if (tb_) tb_->AddSessionStart(global_step_ + 1);
   const int64_t frames_per_step = global_batch_.size() * window_frames_;
   bool saved_now = false;
   while (global_step_ < total_steps && epoch_ < options_.epochs) {
@@ -725,11 +772,13 @@ Trainer::Summary Trainer::Run() {
     saved_now = false;
     summary.history.push_back(log);
     Log(log, frames_per_step / std::max(1e-9, log.step_seconds));
+    LogDepthPreview();
     if (options_.val_every > 0 && val_ && global_step_ % options_.val_every == 0) {
       if (comm_.is_root()) {
         const auto m = Evaluate(depth_, pose_, *val_, options_.loss, model_config_.rotation);
         json line = {{"step", global_step_}, {"val", m}};
         files::AppendLine((fs::path(out_dir_) / "metrics.jsonl").string(), line.dump());
+        LogTensorBoard(global_step_, line);
         if (!options_.quiet) {
           std::ostringstream v;
           console::PrintProgressLine("validation at step " + std::to_string(global_step_) + ":" + FormatTerms(m));
@@ -788,6 +837,7 @@ Trainer::Summary Trainer::Run() {
               {"step", global_step_},
               {"checkpoint", summary.last_checkpoint},
               {"checkpoint_seconds", final_seconds}});
+  if (tb_) tb_->Flush();  // every event on disk when Run() returns
   summary.steps = global_step_;
   summary.skipped_steps = skipped_steps_;
   return summary;

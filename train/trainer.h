@@ -45,6 +45,10 @@
 #include "train/losses.h"
 #include "train/train_options.h"
 
+namespace rdvo::tensorboard {
+class SummaryWriter;
+}
+
 namespace rdvo::train {
 
 // One training window (time order).
@@ -134,6 +138,7 @@ class Trainer {
   Trainer(TrainOptions options, model::ModelConfig model_config, std::shared_ptr<const WindowSource> train,
           std::shared_ptr<const WindowSource> val, const Communicator& comm, std::string out_dir,
           const std::string& resume = "");
+  ~Trainer();
 
   Summary Run();
   // One step (exposed for tests); returns its log.
@@ -166,6 +171,11 @@ class Trainer {
   // step, checkpoint, checkpoint_seconds), "stopped" (signal, step, checkpoint, checkpoint_seconds) or
   // "finished" (step, checkpoint, checkpoint_seconds). Readers of step lines skip it (no step_time).
   void LogEvent(const nlohmann::json& event) const;
+  // TensorBoard (rank 0, TrainOptions::tensorboard): the scalars of a metrics.jsonl line at `step`
+  // ("loss/<term>", "train/<key>", "val/<metric>"); the first writer error as a metrics.jsonl event.
+  void LogTensorBoard(int64_t step, const nlohmann::json& line);
+  // The depth preview of preview_frame_ (TrainOptions::tb_image_every) as a TensorBoard image.
+  void LogDepthPreview();
   bool MultiViewNow() const { return epoch_ >= options_.consecutive_epochs; }
 
   TrainOptions options_;
@@ -201,6 +211,9 @@ class Trainer {
   double run_start_ = 0;
   double current_lr_ = 0;
   int64_t run_start_step_ = 0;
+  std::unique_ptr<tensorboard::SummaryWriter> tb_;  // rank 0 with TrainOptions::tensorboard
+  bool tb_error_logged_ = false;
+  torch::Tensor preview_frame_;  // [1, 3, H, W]: rank 0's first frame of a step due for a depth preview
 };
 
 }  // namespace rdvo::train
