@@ -160,6 +160,7 @@ add_subdirectory(model)
 add_subdirectory(preprocess)
 add_subdirectory(pipeline)
 add_subdirectory(eval)
+add_subdirectory(plot)
 add_subdirectory(tensorboard)
 add_subdirectory(train)
 add_subdirectory(apps)
@@ -170,7 +171,7 @@ add_subdirectory(bench)
 # Tests that run the `rdvo` binary (testing::RdvoBin) build it first: without it they would only skip.
 foreach(t eval_cli_test eval_odom_ref_test preprocess_bad_input_test preprocess_cli_test preprocess_synth_test
         model_export_test demo_test
-        cli_test fault_test tensorboard_test)
+        cli_test fault_test tensorboard_test plot_metrics_plot_test)
   if(TARGET ${t})
     add_dependencies(${t} rdvo)
   endif()

@@ -7,7 +7,8 @@ configure_file(${CMAKE_CURRENT_SOURCE_DIR}/source_dir.h.in ${CMAKE_BINARY_DIR}/g
 target_include_directories(rdvo PRIVATE ${CMAKE_BINARY_DIR}/generated)
 # Every library folder exports its target; link whichever exist.
 # rdvo_train_testing: the synthetic scene renderer, used by `rdvo bench train|gemm|scaling` for its windows.
-foreach(lib rdvo_geometry rdvo_model rdvo_preprocess rdvo_pipeline rdvo_eval rdvo_infer rdvo_train rdvo_train_testing)
+foreach(lib rdvo_geometry rdvo_model rdvo_preprocess rdvo_pipeline rdvo_eval rdvo_infer rdvo_train rdvo_train_testing
+    rdvo_plot)
   if(TARGET ${lib})
     target_link_libraries(rdvo PRIVATE ${lib})
   endif()

@@ -12,7 +12,7 @@
 DEFINE_string(out, "",
               "Output path (preprocess: shards + manifest.json; synth: KITTI odometry layout; train: run dir; "
               "infer: predictions; export: the .pt file; inspect: --dump-window folder; demo: default demo_out)");
-RDVO_SHARED(out, "preprocess,synth,train,infer,export,inspect,demo,bench");
+RDVO_SHARED(out, "preprocess,synth,train,infer,export,inspect,demo,bench,plot");
 DEFINE_string(checkpoint, "", "Model checkpoint directory (model.pt + config.json)");
 RDVO_SHARED(checkpoint, "infer,export,eval-depth");
 DEFINE_string(config, "",
