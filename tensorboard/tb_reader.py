@@ -46,45 +46,51 @@ def masked(crc):
     return (((crc >> 15) | (crc << 17)) + 0xA282EAD8) & 0xFFFFFFFF
 
 
-def _field(msg, name, number, ftype, label=F.LABEL_OPTIONAL, type_name=None, oneof=None):
-    f = msg.field.add(name=name, number=number, type=ftype, label=label)
-    if type_name:
-        f.type_name = type_name
-    if oneof is not None:
-        f.oneof_index = oneof
+# TensorBoard's messages as far as this reader needs them: per message, its fields as
+# (name, number, type, oneof); a type is a scalar type name or the full name of a message or enum.
+_SCHEMA = {
+    "Summary.Image": [("height", 1, "int32", None), ("width", 2, "int32", None), ("colorspace", 3, "int32", None),
+                      ("encoded_image_string", 4, "bytes", None)],
+    "Summary.Value": [("node_name", 7, "string", None), ("tag", 1, "string", None),
+                      ("simple_value", 2, "float", "value"), ("obsolete_old_style_histogram", 3, "bytes", "value"),
+                      ("image", 4, ".tbreader.Summary.Image", "value")],
+    "Summary": [("value", 1, "repeated .tbreader.Summary.Value", None)],
+    "SessionLog": [("status", 1, "enum .tbreader.SessionLog.SessionStatus", None),
+                   ("checkpoint_path", 2, "string", None), ("msg", 3, "string", None)],
+    "Event": [("wall_time", 1, "double", None), ("step", 2, "int64", None), ("file_version", 3, "string", "what"),
+              ("graph_def", 4, "bytes", "what"), ("summary", 5, ".tbreader.Summary", "what"),
+              ("session_log", 7, ".tbreader.SessionLog", "what")],
+}
+_SESSION_STATUS = (("STATUS_UNSPECIFIED", 0), ("START", 1), ("STOP", 2), ("CHECKPOINT", 3))
 
 
 def event_class():
     fd = descriptor_pb2.FileDescriptorProto(name="tb_reader_event.proto", package="tbreader", syntax="proto3")
-    summary = fd.message_type.add(name="Summary")
-    image = summary.nested_type.add(name="Image")
-    _field(image, "height", 1, F.TYPE_INT32)
-    _field(image, "width", 2, F.TYPE_INT32)
-    _field(image, "colorspace", 3, F.TYPE_INT32)
-    _field(image, "encoded_image_string", 4, F.TYPE_BYTES)
-    value = summary.nested_type.add(name="Value")
-    value.oneof_decl.add(name="value")
-    _field(value, "node_name", 7, F.TYPE_STRING)
-    _field(value, "tag", 1, F.TYPE_STRING)
-    _field(value, "simple_value", 2, F.TYPE_FLOAT, oneof=0)
-    _field(value, "obsolete_old_style_histogram", 3, F.TYPE_BYTES, oneof=0)
-    _field(value, "image", 4, F.TYPE_MESSAGE, type_name=".tbreader.Summary.Image", oneof=0)
-    _field(summary, "value", 1, F.TYPE_MESSAGE, F.LABEL_REPEATED, ".tbreader.Summary.Value")
-    session_log = fd.message_type.add(name="SessionLog")
-    status = session_log.enum_type.add(name="SessionStatus")
-    for name, number in (("STATUS_UNSPECIFIED", 0), ("START", 1), ("STOP", 2), ("CHECKPOINT", 3)):
+    messages = {}
+    for full_name, fields in _SCHEMA.items():
+        outer, _, inner = full_name.partition(".")
+        if outer not in messages:
+            messages[outer] = fd.message_type.add(name=outer)
+        msg = messages[outer].nested_type.add(name=inner) if inner else messages[outer]
+        oneofs = []
+        for name, number, ftype, oneof in fields:
+            f = msg.field.add(name=name, number=number, label=F.LABEL_OPTIONAL)
+            if ftype.startswith("repeated "):
+                f.label, ftype = F.LABEL_REPEATED, ftype[len("repeated "):]
+            if ftype.startswith("enum "):
+                f.type, f.type_name = F.TYPE_ENUM, ftype[len("enum "):]
+            elif ftype.startswith("."):
+                f.type, f.type_name = F.TYPE_MESSAGE, ftype
+            else:
+                f.type = getattr(F, "TYPE_" + ftype.upper())
+            if oneof:
+                if oneof not in oneofs:
+                    oneofs.append(oneof)
+                    msg.oneof_decl.add(name=oneof)
+                f.oneof_index = oneofs.index(oneof)
+    status = messages["SessionLog"].enum_type.add(name="SessionStatus")
+    for name, number in _SESSION_STATUS:
         status.value.add(name=name, number=number)
-    _field(session_log, "status", 1, F.TYPE_ENUM, type_name=".tbreader.SessionLog.SessionStatus")
-    _field(session_log, "checkpoint_path", 2, F.TYPE_STRING)
-    _field(session_log, "msg", 3, F.TYPE_STRING)
-    event = fd.message_type.add(name="Event")
-    event.oneof_decl.add(name="what")
-    _field(event, "wall_time", 1, F.TYPE_DOUBLE)
-    _field(event, "step", 2, F.TYPE_INT64)
-    _field(event, "file_version", 3, F.TYPE_STRING, oneof=0)
-    _field(event, "graph_def", 4, F.TYPE_BYTES, oneof=0)
-    _field(event, "summary", 5, F.TYPE_MESSAGE, type_name=".tbreader.Summary", oneof=0)
-    _field(event, "session_log", 7, F.TYPE_MESSAGE, type_name=".tbreader.SessionLog", oneof=0)
     return message_factory.GetMessages([fd])["tbreader.Event"]
 
 

@@ -57,20 +57,15 @@ void WriteBytes(const fs::path& p, const std::string& bytes) {
   std::ofstream(p, std::ios::binary) << bytes;
 }
 
-// Synthetic shards as tests/fault_test.cc makes them: 2 sequences x 24 frames at 32x104, 3-frame windows.
+// The tiny synthetic shards (testing::MakeTinySynthShards): 44 windows of 3 frames at 32x104.
 class TensorBoardTest : public ::testing::Test {
  protected:
   void SetUp() override {
     RDVO_REQUIRE_PREREQUISITE(fs::exists(RdvoBin()), "the rdvo binary at " + RdvoBin());
     RDVO_REQUIRE_PREREQUISITE(RunCommand(std::string(kPython) + " -c 'import google.protobuf'").exit_code == 0,
                               "/usr/bin/python3 with python3-protobuf (the independent event-file reader)");
-    const auto s = RunCommand(RdvoBin() + " synth --out " + Q(tmp_ / "synth") +
-                              " --num-sequences 2 --frames 24 --height 32 --width 104 --seed 3");
-    ASSERT_EQ(s.exit_code, 0) << s.output;
-    const auto p = RunCommand(RdvoBin() + " preprocess --kitti-odom " + Q(tmp_ / "synth") +
-                              " --sequences 00,01 --height 32 --width 104 --seq-len 3 --progress=false --out " +
-                              Q(tmp_ / "shards"));
-    ASSERT_EQ(p.exit_code, 0) << p.output;
+    const auto made = testing::MakeTinySynthShards(tmp_.path(), tmp_ / "shards");
+    ASSERT_EQ(made.exit_code, 0) << made.output;
   }
   std::string Train(const fs::path& out, int64_t max_steps, const std::string& extra) const {
     return std::string(kMpiEnv) + "mpirun -np 2 --oversubscribe --bind-to none -x OMP_NUM_THREADS " + RdvoBin() +

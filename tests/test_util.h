@@ -142,6 +142,18 @@ inline std::vector<nlohmann::json> JsonLines(const std::filesystem::path& path) 
   return lines;
 }
 
+// The tiny synthetic data set of the CLI training tests: `rdvo synth` (2 sequences x 24 frames at 32x104,
+// seed 3, into work/synth) preprocessed into `shards` as 3-frame windows (44 windows). Returns the
+// result of the first command that failed, else the last one's (exit code 0).
+inline CommandResult MakeTinySynthShards(const std::filesystem::path& work, const std::filesystem::path& shards) {
+  const std::string synth = "'" + (work / "synth").string() + "'";
+  const CommandResult s =
+      RunCommand(RdvoBin() + " synth --out " + synth + " --num-sequences 2 --frames 24 --height 32 --width 104 --seed 3");
+  if (s.exit_code != 0) return s;
+  return RunCommand(RdvoBin() + " preprocess --kitti-odom " + synth +
+                    " --sequences 00,01 --height 32 --width 104 --seq-len 3 --progress=false --out '" + shards.string() + "'");
+}
+
 // The last line of a JSON-lines file, parsed; null when the file is empty.
 inline nlohmann::json LastJsonLine(const std::filesystem::path& path) {
   const auto lines = JsonLines(path);

@@ -151,6 +151,35 @@ TEST_F(TrainerTest, CheckpointHoldsEverythingAndResumeIsBitIdentical) {
 
 // The `official` preset's options (released reductions, soft and occlusion masks, the self-warp on the
 // pose net's own frame-0 output, supervised) resume bit-identically too, and log the released entries.
+// TensorBoard events, with a depth preview every step (the depth net in eval mode on rank 0's first
+// frame), change nothing of the run: the weights equal a run without them bit for bit.
+TEST_F(TrainerTest, TensorBoardPreviewsChangeNothing) {
+  const auto data = Data(3);
+  rdvo::testing::TempDir a("rdvo-train-tb-off"), b("rdvo-train-tb-on");
+  Communicator comm;
+  TrainOptions off = Options(4);
+  off.tensorboard = false;
+  TrainOptions on = Options(4);
+  on.tensorboard = true;
+  on.tb_image_every = 1;
+  Trainer without(off, Tiny(), data, nullptr, comm, a.path().string());
+  without.Run();
+  Trainer with(on, Tiny(), data, nullptr, comm, b.path().string());
+  with.Run();
+  EXPECT_TRUE(torch::equal(without.FlatState(), with.FlatState()));
+  EXPECT_TRUE(with.depth()->is_training());
+  auto event_files = [](const fs::path& dir) {
+    std::vector<fs::path> files;
+    for (const auto& e : fs::directory_iterator(dir))
+      if (e.path().filename().string().rfind("events.out.tfevents.", 0) == 0) files.push_back(e.path());
+    return files;
+  };
+  EXPECT_TRUE(event_files(a.path()).empty());
+  const auto files = event_files(b.path());
+  ASSERT_EQ(files.size(), 1u);
+  EXPECT_GT(fs::file_size(files[0]), 4 * 1000u);  // 4 PNG previews and 4 steps of scalars
+}
+
 TEST_F(TrainerTest, OfficialPresetResumesBitIdentically) {
   const auto data = Data(3);
   rdvo::testing::TempDir a("rdvo-train-oa"), b("rdvo-train-ob");
