@@ -106,7 +106,8 @@ cv::Mat Png(const std::vector<Shape>& shapes, int width, int height) {
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   constexpr int kShift = 4;  // sub-pixel coordinates: OpenCV's fixed point with 4 fractional bits
   auto fixed = [](const cv::Point2d& p) {
-    return cv::Point(static_cast<int>(std::lround(p.x * (1 << kShift))), static_cast<int>(std::lround(p.y * (1 << kShift))));
+    return cv::Point(static_cast<int>(std::lround(p.x * (1 << kShift))),
+                     static_cast<int>(std::lround(p.y * (1 << kShift))));
   };
   for (const Shape& sh : shapes) {
     const cv::Scalar c(sh.colour.b, sh.colour.g, sh.colour.r);
@@ -131,8 +132,8 @@ cv::Mat Png(const std::vector<Shape>& shapes, int width, int height) {
         int baseline = 0;
         const cv::Size size = cv::getTextSize(sh.text, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &baseline);
         const double x = sh.points[0].x - (sh.anchor < 0 ? 0 : sh.anchor == 0 ? size.width / 2.0 : size.width);
-        cv::putText(img, sh.text, cv::Point(static_cast<int>(std::lround(x)), static_cast<int>(std::lround(sh.points[0].y))),
-                    cv::FONT_HERSHEY_SIMPLEX, scale, c, 1, cv::LINE_AA);
+        const cv::Point origin(static_cast<int>(std::lround(x)), static_cast<int>(std::lround(sh.points[0].y)));
+        cv::putText(img, sh.text, origin, cv::FONT_HERSHEY_SIMPLEX, scale, c, 1, cv::LINE_AA);
         break;
       }
     }

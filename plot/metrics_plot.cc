@@ -96,7 +96,8 @@ MetricsCurves ReadMetricsCurves(const std::string& metrics_path) {
 }
 
 void MetricsPlotOptions::Check() const {
-  if (columns < 1 || columns > 12) throw std::invalid_argument("--columns must be in [1, 12], got " + std::to_string(columns));
+  if (columns < 1 || columns > 12)
+    throw std::invalid_argument("--columns must be in [1, 12], got " + std::to_string(columns));
 }
 
 std::vector<std::string> PlotMetrics(const std::string& run, const MetricsPlotOptions& options) {

@@ -28,6 +28,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -524,8 +525,11 @@ TEST_F(FaultTest, DiskFullCheckpoint) {
   EXPECT_NE(r.output.find("cannot write checkpoint " + (out / "ckpt-00000004").string()), std::string::npos)
       << r.output;
   EXPECT_NE(r.output.find("No space left on device"), std::string::npos) << r.output;
-  // `latest` still names the complete first checkpoint; nothing partial is left.
-  EXPECT_EQ(listing.rfind("rc=1\nckpt-00000002\n.\n..\nckpt-00000002\nlatest", 0), 0u) << r.output;
+  // `latest` still names the complete first checkpoint; nothing partial is left (beside it: the TensorBoard
+  // events file and metrics.jsonl).
+  EXPECT_TRUE(std::regex_search(listing, std::regex("^rc=1\nckpt-00000002\n\\.\n\\.\\.\nckpt-00000002\n"
+                                                    "events\\.out\\.tfevents\\.[^\n]+\nlatest\nmetrics\\.jsonl\n")))
+      << r.output;
   EXPECT_EQ(listing.find("ckpt-00000004"), std::string::npos) << r.output;
   EXPECT_EQ(listing.find(".tmp"), std::string::npos) << r.output;
 }

@@ -147,11 +147,12 @@ inline std::vector<nlohmann::json> JsonLines(const std::filesystem::path& path) 
 // result of the first command that failed, else the last one's (exit code 0).
 inline CommandResult MakeTinySynthShards(const std::filesystem::path& work, const std::filesystem::path& shards) {
   const std::string synth = "'" + (work / "synth").string() + "'";
-  const CommandResult s =
-      RunCommand(RdvoBin() + " synth --out " + synth + " --num-sequences 2 --frames 24 --height 32 --width 104 --seed 3");
+  const CommandResult s = RunCommand(RdvoBin() + " synth --out " + synth +
+                                     " --num-sequences 2 --frames 24 --height 32 --width 104 --seed 3");
   if (s.exit_code != 0) return s;
   return RunCommand(RdvoBin() + " preprocess --kitti-odom " + synth +
-                    " --sequences 00,01 --height 32 --width 104 --seq-len 3 --progress=false --out '" + shards.string() + "'");
+                    " --sequences 00,01 --height 32 --width 104 --seq-len 3 --progress=false --out '" +
+                    shards.string() + "'");
 }
 
 // The last line of a JSON-lines file, parsed; null when the file is empty.

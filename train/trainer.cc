@@ -653,7 +653,8 @@ void Trainer::LogTensorBoard(int64_t step, const json& line) {
       for (const auto& [k, v] : line.at(group).items())
         if (v.is_number()) scalars.emplace_back(std::string(group) + "/" + k, v.get<double>());
   for (const char* key : {"lr", "step_time", "allreduce_time", "frames_per_s", "epoch", "skipped_steps"})
-    if (line.contains(key) && line.at(key).is_number()) scalars.emplace_back(std::string("train/") + key, line.at(key).get<double>());
+    if (line.contains(key) && line.at(key).is_number())
+      scalars.emplace_back(std::string("train/") + key, line.at(key).get<double>());
   if (line.contains("step_time") && line.contains("allreduce_time"))
     scalars.emplace_back("train/allreduce_share", line.at("allreduce_time").get<double>() /
                                                       std::max(1e-12, line.at("step_time").get<double>()));
