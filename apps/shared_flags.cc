@@ -13,7 +13,7 @@ DEFINE_string(out, "",
               "Output path (preprocess: shards + manifest.json; synth: KITTI odometry layout; train: run dir; "
               "infer: predictions; export: the .pt file, or the folder for --format onnx|torchscript; inspect: "
               "--dump-window folder; demo: default demo_out)");
-RDVO_SHARED(out, "preprocess,synth,train,infer,export,inspect,demo,bench");
+RDVO_SHARED(out, "preprocess,synth,train,infer,export,inspect,demo,bench,plot");
 DEFINE_string(python_bin, "/usr/bin/python3",
               "Python interpreter with torch (bench model/train/gemm: the Python references; export --format onnx: "
               "torch's ONNX exporter, with python3-onnx)");
@@ -26,6 +26,9 @@ DEFINE_double(camera_height, 0,
 DEFINE_double(ground_min_inlier_ratio, 0.3, "With --camera-height (infer, eval-odom): a frame's ground-plane fit counts "
               "when the plane holds this share of the lower image region's points (lower it for roads full of cars)");
 DEFINE_int32(scale_window, 10, "With --camera-height (infer, eval-odom): frames of the causal median of the per-frame scales");
+RDVO_SHARED(camera_height, "infer,eval-depth,eval-odom");
+RDVO_SHARED(ground_min_inlier_ratio, "infer,eval-odom");
+RDVO_SHARED(scale_window, "infer,eval-odom");
 RDVO_SHARED(checkpoint, "infer,export,eval-depth");
 DEFINE_string(config, "",
               "Model config: paper | official | small | tiny (bench: comma-separated list, default tiny,small; "
@@ -60,7 +63,7 @@ RDVO_SHARED(pred, "eval-depth,eval-odom");
 DEFINE_string(calib, "",
               "Calibration file (preprocess --images: KITTI calib.txt with or without P0: keys, a P_rect line or "
               "\"fx fy cx cy\"; infer: optional intrinsics of the input, 3x3 K or 3x4 P)");
-RDVO_SHARED(calib, "preprocess,infer");
+RDVO_SHARED(calib, "preprocess,infer,eval-odom");
 DEFINE_string(windows, "",
               "Window sizes of the window-size ablation (eval-depth --split: e.g. 1,3,5,10,20,all, default 1,10: "
               "single-view and multi-view; window w = the test frame preceded by w-1 frames, all = the drive up to "

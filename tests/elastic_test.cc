@@ -45,8 +45,8 @@ class ElasticTest : public ::testing::Test {
  protected:
   void SetUp() override {
     RDVO_REQUIRE_PREREQUISITE(fs::exists(RdvoBin()), "the rdvo binary at " + RdvoBin());
-    const std::string failure = testing::MakeTinySyntheticShards(tmp_ / "synth", tmp_ / "shards");
-    ASSERT_TRUE(failure.empty()) << failure;
+    const auto made = testing::MakeTinySynthShards(tmp_.path(), tmp_ / "shards");
+    ASSERT_EQ(made.exit_code, 0) << made.output;
   }
 
   // `rdvo train` on `ranks` ranks (tiny nets with batch norm, 1 thread per rank).
