@@ -208,9 +208,15 @@ TEST(SummaryWriter, StalledFileDropsEventsWithoutBlocking) {
   Event e;
   ASSERT_TRUE(e.ParseFromString(records[0]));
   EXPECT_EQ(e.file_version(), "brain.Event:2");
+  // Which steps were accepted depends on when the writer thread took the first record into write(2)
+  // (e.g. 1, 2, 3, 4 or 1, 2, 3, 5): in order, each once, each whole.
+  int64_t last = 0;
   for (size_t k = 1; k < records.size(); ++k) {
     ASSERT_TRUE(e.ParseFromString(records[k]));
-    EXPECT_EQ(e.step(), static_cast<int64_t>(k));
+    EXPECT_GT(e.step(), last) << "record " << k;
+    EXPECT_LE(e.step(), 100);
+    EXPECT_EQ(e.summary().value(0).simple_value(), static_cast<float>(e.step())) << "record " << k;
+    last = e.step();
   }
 }
 
