@@ -11,6 +11,14 @@ if(TARGET rdvo_infer)
                 TIMEOUT 600)
 endif()
 
+# The user's own video against ground truth (tests/own_video_test.cc): trains a tiny model for 300 steps
+# (~1 min), then `rdvo infer` on a 30 fps video without calibration, metric by --camera-height.
+if(TARGET rdvo_eval)
+  rdvo_add_test(own_video_test SOURCES own_video_test.cc TORCH LIBS rdvo_eval opencv_core opencv_imgcodecs opencv_videoio
+    LABELS "eval;learning" TIMEOUT 600)
+  target_include_directories(own_video_test PRIVATE ${OpenCV_INCLUDE_DIRS})
+endif()
+
 # Real single-node Slurm running both sbatch files (cluster/slurm_test.sh; exit 77 = Slurm absent). All
 # its waits share one budget (about a minute is normal); the timeout adds the cleanup's 2 minutes.
 rdvo_scaled_timeout(slurm_budget 600)
