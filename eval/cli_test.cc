@@ -97,6 +97,14 @@ class EvalCli : public ::testing::Test {
     model::SaveModel(dir.string(), cfg, model::DepthNet(cfg), model::PoseNet(cfg));
     return dir;
   }
+  // The video tests' scene: 12 frames at 208x64 (seed 5).
+  static preprocess::SynthScene ClipScene() {
+    preprocess::SynthOptions so;
+    so.frames = 12;
+    so.height = 64;
+    so.width = 208;
+    return preprocess::SynthScene(so, 5);
+  }
   fs::path Drive0023() const { return shared_ / "kitti_raw_tiny" / "2011_09_26" / "2011_09_26_drive_0023_sync"; }
   fs::path shared_;
   TempDir tmp_{"evalcli"};
@@ -191,11 +199,7 @@ bool WriteClip(const preprocess::SynthScene& scene, const fs::path& video, doubl
 // error, and each frame's output is closer to its own original than to the neighbouring frames'.
 TEST_F(EvalCli, InferOnAVideoFileEqualsInferOnItsFrames) {
   const fs::path ckpt = MakeCheckpoint();
-  preprocess::SynthOptions so;
-  so.frames = 12;
-  so.height = 64;
-  so.width = 208;
-  const preprocess::SynthScene scene(so, 5);
+  const preprocess::SynthScene scene = ClipScene();
   const fs::path video = tmp_ / "clip.avi", decoded = tmp_ / "decoded", originals = tmp_ / "originals";
   fs::create_directories(decoded);
   fs::create_directories(originals);
@@ -269,11 +273,7 @@ TEST_F(EvalCli, InferOnAVideoFileEqualsInferOnItsFrames) {
 // trajectory's steps scaled by the same per-frame factors.
 TEST_F(EvalCli, InferOnAHighFrameRateVideoWithoutCalibration) {
   const fs::path ckpt = MakeCheckpoint();
-  preprocess::SynthOptions so;
-  so.frames = 12;
-  so.height = 64;
-  so.width = 208;
-  const preprocess::SynthScene scene(so, 5);
+  const preprocess::SynthScene scene = ClipScene();
   const fs::path fast = tmp_ / "fast.avi", slow = tmp_ / "slow.avi";
   for (const auto& [path, fps] : {std::pair<fs::path, double>{fast, 30.0}, {slow, 10.0}})
     ASSERT_TRUE(WriteClip(scene, path, fps)) << "no MJPG .avi writer in this OpenCV";
