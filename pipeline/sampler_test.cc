@@ -31,7 +31,9 @@ TEST(DistributedSamplerTest, EqualCountsAndFullCoverage) {
       // Union = everything; padding duplicates exactly world * per_rank - size entries.
       EXPECT_EQ(static_cast<int64_t>(unique.size()), size) << size << " " << world;
       EXPECT_EQ(static_cast<int64_t>(all.size()), world * per_rank);
-      if (size % world == 0) EXPECT_EQ(all.size(), unique.size()) << "ranks must be disjoint";
+      if (size % world == 0) {
+        EXPECT_EQ(all.size(), unique.size()) << "ranks must be disjoint";
+      }
     }
   }
 }
