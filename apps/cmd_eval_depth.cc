@@ -89,13 +89,12 @@ int RunSplit(eval::DepthEvalOptions depth) {
                 depth.median_scaling ? "on" : "off", median_source.c_str(),
                 eval::FormatEigenReport(r, depth).c_str());
     if (o.camera_height > 0) {
-      const nlohmann::json j = eval::ToJson(r, false);
-      for (const auto& w : j["windows"]) {
-        const auto& g = w["ground_plane_scale"];
+      for (const auto& w : r.windows) {
+        const eval::GroundScaleError err = eval::GroundPlaneScaleError(w);
         std::printf("window %s: scale from the ground plane (camera height %g m): error against median scaling "
                     "with the ground truth: mean %.1f %%, median %.1f %%; %ld fit(s) failed\n",
-                    w["window"].get<std::string>().c_str(), o.camera_height, 100 * g["scale_error_mean"].get<double>(),
-                    100 * g["scale_error_median"].get<double>(), static_cast<long>(g["fits_failed"].get<int64_t>()));
+                    eval::WindowName(w.window).c_str(), o.camera_height, 100 * err.mean, 100 * err.median,
+                    static_cast<long>(w.ground_fits_failed));
       }
     }
   }

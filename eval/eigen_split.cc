@@ -20,7 +20,7 @@
 
 #include "eval/infer.h"
 #include "model/checkpoint.h"
-#include "geometry/ground_plane.h"
+#include "eval/metric_scale.h"
 #include "preprocess/kitti_raw.h"
 
 namespace rdvo::eval {
@@ -317,11 +317,7 @@ EigenEvalResult EvaluateEigenSplit(const EigenEvalOptions& options, const DepthP
         // The ground plane of the prediction itself (K scaled to the network's resolution); what median
         // scaling with the ground truth would have applied is kept beside it for the scale error.
         const Eigen::Matrix3d K_net = ScaleIntrinsics(gt.K, gt.depth.cols, gt.depth.rows, pred.cols, pred.rows);
-        cv::Mat p = pred.isContinuous() ? pred : pred.clone();
-        const geometry::GroundPlaneFit fit = geometry::FitGroundPlane(
-            Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(p.ptr<float>(), p.rows,
-                                                                                                   p.cols),
-            K_net);
+        const geometry::GroundPlaneFit fit = FitGroundPlane(pred, K_net);
         auto& wr = result.windows[k];
         double s = 0;
         if (fit.ok) {
@@ -336,7 +332,7 @@ EigenEvalResult EvaluateEigenSplit(const EigenEvalOptions& options, const DepthP
         with_gt.median_scaling = true;
         wr.gt_median_scales.push_back(EvaluateDepthImage(pred, gt.depth, with_gt, LineName(line)).scale_ratio);
         wr.ground_scales.push_back(s);
-        pred = p * s;
+        pred = pred * s;
       }
       try {
         per_window[k].push_back(EvaluateDepthImage(pred, gt.depth, options.depth, LineName(line)));
@@ -471,6 +467,18 @@ std::string FormatEigenReport(const EigenEvalResult& r, const DepthEvalOptions& 
   return out;
 }
 
+GroundScaleError GroundPlaneScaleError(const EigenWindowResult& w) {
+  if (w.ground_scales.empty() || w.ground_scales.size() != w.gt_median_scales.size())
+    throw std::invalid_argument("GroundPlaneScaleError: no ground-plane scales (run with camera_height)");
+  std::vector<double> err;
+  for (size_t i = 0; i < w.ground_scales.size(); ++i) err.push_back(std::abs(w.ground_scales[i] / w.gt_median_scales[i] - 1));
+  std::sort(err.begin(), err.end());
+  GroundScaleError e;
+  for (double x : err) e.mean += x / static_cast<double>(err.size());
+  e.median = err[err.size() / 2];
+  return e;
+}
+
 nlohmann::json ToJson(const EigenEvalResult& r, bool with_images) {
   nlohmann::json j;
   j["split_file"] = r.split_file;
@@ -488,17 +496,12 @@ nlohmann::json ToJson(const EigenEvalResult& r, bool with_images) {
     e["truncated"] = w.truncated;
     e["frames"] = {{"mean", w.mean_frames}, {"min", w.min_frames}, {"max", w.max_frames}};
     if (!w.ground_scales.empty()) {
-      std::vector<double> err;
-      for (size_t i = 0; i < w.ground_scales.size(); ++i)
-        err.push_back(std::abs(w.ground_scales[i] / w.gt_median_scales[i] - 1));
-      std::sort(err.begin(), err.end());
-      double mean = 0;
-      for (double x : err) mean += x / static_cast<double>(err.size());
+      const GroundScaleError err = GroundPlaneScaleError(w);
       e["ground_plane_scale"] = {{"scales", w.ground_scales},
                                  {"gt_median_scales", w.gt_median_scales},
                                  {"fits_failed", w.ground_fits_failed},
-                                 {"scale_error_mean", mean},
-                                 {"scale_error_median", err[err.size() / 2]}};
+                                 {"scale_error_mean", err.mean},
+                                 {"scale_error_median", err.median}};
     }
     j["windows"].push_back(e);
     if (w.window == 1) j["single_view"] = e;

@@ -131,6 +131,12 @@ struct EigenEvalResult {
 // frame when the next one lies later on the same run of frames — the same result as a fresh stream).
 EigenEvalResult EvaluateEigenSplit(const EigenEvalOptions& options, const DepthPredictorFactory& make_predictor);
 
+// With camera_height: |s / s_gt - 1| over a window's test images (mean and median); throws without scales.
+struct GroundScaleError {
+  double mean = 0, median = 0;
+};
+GroundScaleError GroundPlaneScaleError(const EigenWindowResult& w);
+
 // Loads a checkpoint (model/checkpoint.h) once; each predictor made streams it through
 // eval::StreamingInference (both nets, LSTM states carried; depth = 1 / inverse depth at the network size).
 DepthPredictorFactory CheckpointPredictorFactory(const std::string& checkpoint);

@@ -22,7 +22,6 @@
 #include "eval/npy.h"
 #include "geometry/direct_align.h"
 #include "eval/metric_scale.h"
-#include "geometry/ground_plane.h"
 #include "geometry/pose_io.h"
 #include "geometry/se3.h"
 #include "preprocess/shard.h"
@@ -361,6 +360,9 @@ InferSummary RunInference(const InferOptions& options) {
   double infer_seconds = 0;
   InputFrame frame;
   int64_t source_index = 0, fits_ok = 0;
+  std::optional<Eigen::Matrix3d> K_metric;  // K at the network resolution, for the ground-plane fit
+  geometry::GroundPlaneOptions ground_options;
+  ground_options.min_inlier_ratio = options.ground_min_inlier_ratio;
   Eigen::Matrix4d T_world_scaled = Eigen::Matrix4d::Identity();
   std::ostringstream scale_lines;
   scale_lines.precision(9);
@@ -385,6 +387,7 @@ InferSummary RunInference(const InferOptions& options) {
       }
       std::optional<Eigen::Matrix3d> K_net;
       if (K_src) K_net = ScaleIntrinsics(*K_src, src_size->width, src_size->height, cfg.width, cfg.height);
+      K_metric = K_net;  // always set here: K_src is known (given or assumed)
       if (cfg.pose_refine() && !K_net)
         LOG(WARNING) << "rdvo infer: the model refines its poses photometrically, which needs the camera "
                         "intrinsics: give --calib (the pose net's own poses are used)";
@@ -404,10 +407,7 @@ InferSummary RunInference(const InferOptions& options) {
     if (metric) {
       // The ground plane in this frame's predicted depth; the scale is the causal median of the last
       // --scale-window fits (1 until the first fit succeeds, flagged in scale.txt).
-      const Eigen::Matrix3d K_net = ScaleIntrinsics(*K_src, src_size->width, src_size->height, cfg.width, cfg.height);
-      geometry::GroundPlaneOptions go;
-      go.min_inlier_ratio = options.ground_min_inlier_ratio;
-      const FrameScale s = NextFrameScale(depth, K_net, go, &*metric);
+      const FrameScale s = NextFrameScale(depth, *K_metric, ground_options, &*metric);
       scale = s.applied;
       scale_lines << frame.name << " " << s.per_frame << " " << scale << " " << s.fit.inliers << " " << s.fit.points
                   << (s.unscaled ? " unscaled" : "") << "\n";

@@ -14,15 +14,20 @@ namespace rdvo::eval {
 
 namespace fs = std::filesystem;
 
-FrameScale NextFrameScale(const cv::Mat& depth, const Eigen::Matrix3d& K, const geometry::GroundPlaneOptions& options,
-                          geometry::MetricScale* smoother) {
-  if (depth.type() != CV_32F) throw std::invalid_argument("NextFrameScale: depth must be CV_32F");
+geometry::GroundPlaneFit FitGroundPlane(const cv::Mat& depth, const Eigen::Matrix3d& K,
+                                        const geometry::GroundPlaneOptions& options) {
+  if (depth.type() != CV_32F) throw std::invalid_argument("FitGroundPlane: depth must be CV_32F");
   const cv::Mat d = depth.isContinuous() ? depth : depth.clone();
-  FrameScale s;
-  s.fit = geometry::FitGroundPlane(
+  return geometry::FitGroundPlane(
       Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(d.ptr<float>(), d.rows,
                                                                                              d.cols),
       K, options);
+}
+
+FrameScale NextFrameScale(const cv::Mat& depth, const Eigen::Matrix3d& K, const geometry::GroundPlaneOptions& options,
+                          geometry::MetricScale* smoother) {
+  FrameScale s;
+  s.fit = FitGroundPlane(depth, K, options);
   s.per_frame = s.fit.ok ? smoother->camera_height() / s.fit.height : std::numeric_limits<double>::quiet_NaN();
   const double smoothed = smoother->Update(s.fit);
   s.unscaled = !std::isfinite(smoothed);

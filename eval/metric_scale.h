@@ -14,6 +14,10 @@
 
 namespace rdvo::eval {
 
+// FitGroundPlane on an OpenCV depth map (CV_32F, any scale, 0 = none), K at its resolution.
+geometry::GroundPlaneFit FitGroundPlane(const cv::Mat& depth, const Eigen::Matrix3d& K,
+                                        const geometry::GroundPlaneOptions& options = {});
+
 struct FrameScale {
   geometry::GroundPlaneFit fit;
   double per_frame = 0;  // camera_height / fitted height; NaN when the fit failed

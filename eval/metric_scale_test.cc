@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <vector>
 
+#include "eval/metric_scale.h"
 #include "geometry/ground_plane.h"
 #include "preprocess/kitti_raw.h"
 #include "preprocess/synth.h"
@@ -24,8 +25,6 @@ namespace rdvo {
 namespace {
 
 namespace fs = std::filesystem;
-
-using RowMajorMap = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
 
 TEST(MetricScaleKitti, LidarGroundPlaneGivesKittisCameraHeight) {
   RDVO_REQUIRE_SHARED_DATA(data);
@@ -46,7 +45,7 @@ TEST(MetricScaleKitti, LidarGroundPlaneGivesKittisCameraHeight) {
       ASSERT_TRUE(depth.isContinuous());
       geometry::GroundPlaneOptions o;
       o.stride = 1;  // sparse LiDAR: every pixel that has a point
-      const auto fit = geometry::FitGroundPlane(RowMajorMap(depth.ptr<float>(), depth.rows, depth.cols), calib.K, o);
+      const auto fit = eval::FitGroundPlane(depth, calib.K, o);
       ASSERT_TRUE(fit.ok) << f << ": " << fit.failure;
       std::printf("ground plane %s cam %d: height %.3f m (%ld of %ld points), tilt %.2f deg\n",
                   f.filename().string().c_str(), camera, fit.height, static_cast<long>(fit.inliers),
@@ -74,14 +73,14 @@ TEST(MetricScaleSynth, ExactDepthGivesTheSceneCameraHeightAtAnyScale) {
     scene.Render(f, &rgb, &depth);
     ASSERT_EQ(depth.type(), CV_32F);
     // The camera bobs by a few cm and pitches by < 1 degree (synth.h): the height is 1.65 m +- 4 %.
-    const auto exact = geometry::FitGroundPlane(RowMajorMap(depth.ptr<float>(), depth.rows, depth.cols), K);
+    const auto exact = eval::FitGroundPlane(depth, K);
     ASSERT_TRUE(exact.ok) << "frame " << f << ": " << exact.failure;
     EXPECT_NEAR(exact.height, so.camera_height, 0.04 * so.camera_height) << "frame " << f;
     std::printf("synth frame %d: ground plane height %.4f m (scene camera height %.2f m)\n", f, exact.height,
                 so.camera_height);
     // The same depth at a self-supervised model's unknown scale: the same plane, scaled (scale-free fit).
     cv::Mat shrunk = depth * 0.37;
-    const auto fit = geometry::FitGroundPlane(RowMajorMap(shrunk.ptr<float>(), shrunk.rows, shrunk.cols), K);
+    const auto fit = eval::FitGroundPlane(shrunk, K);
     ASSERT_TRUE(fit.ok) << "frame " << f << ": " << fit.failure;
     EXPECT_NEAR(fit.height, 0.37 * exact.height, 1e-4 * exact.height) << "frame " << f;
     EXPECT_EQ(fit.inliers, exact.inliers);
