@@ -382,9 +382,9 @@ void Trainer::LoadCheckpoint(const std::string& dir) {
     saved.batch = s.at("batch").get<int>();
     saved.accumulate = s.value("accumulate", int64_t{1});  // keys added with issue 17
     // Before issue 17 the state was the step of the epoch at a fixed global batch.
-    epoch_position_ = s.contains("epoch_position") ? s.at("epoch_position").get<int64_t>()
-                                                   : s.at("step_in_epoch").get<int64_t>() * saved.size() /
-                                                         saved.accumulate;
+    epoch_position_ = s.contains("epoch_position")
+                          ? s.at("epoch_position").get<int64_t>()
+                          : s.at("step_in_epoch").get<int64_t>() * saved.world * saved.batch;  // accumulate was 1
     lr_scale_ = s.value("lr_scale", 1.0);
     const int64_t windows = s.at("sampler").at("dataset_size").get<int64_t>();
     if (windows != train_->size())
@@ -502,11 +502,12 @@ Trainer::StepLog Trainer::Step() {
   // Gradient accumulation as `accumulate` ranks would compute it: every micro-batch's forward starts
   // from the step's buffers (BN running statistics), which end as the mean of the micro-batches'
   // updates; the gradients are summed by backward and divided by `accumulate` below.
-  std::vector<torch::Tensor> buffers, step_buffers, buffer_sum;
+  std::vector<torch::Tensor> buffers, step_buffers, buffer_sum;  // buffer_sum: undefined for integer buffers
   if (accumulate > 1) {
     for (auto* m : {static_cast<torch::nn::Module*>(depth_.get()), static_cast<torch::nn::Module*>(pose_.get())})
       for (auto& b : m->buffers(true)) buffers.push_back(b);
     for (auto& b : buffers) step_buffers.push_back(b.clone());
+    buffer_sum.resize(buffers.size());
   }
   const bool inject_nan = fault::InjectNanAt(global_step_ + 1, comm_.rank());  // test hook (fault_hooks.h)
   bool local_bad = false;
@@ -542,20 +543,17 @@ Trainer::StepLog Trainer::Step() {
     }
     if (accumulate > 1) {
       torch::NoGradGuard no_grad;
-      size_t f = 0;
-      for (const auto& b : buffers) {
-        if (!b.is_floating_point()) continue;
-        if (micro == 0) buffer_sum.push_back(b.clone());
-        else buffer_sum[f].add_(b);
-        ++f;
+      for (size_t k = 0; k < buffers.size(); ++k) {
+        if (!buffers[k].is_floating_point()) continue;
+        if (micro == 0) buffer_sum[k] = buffers[k].clone();
+        else buffer_sum[k].add_(buffers[k]);
       }
     }
   }
   if (accumulate > 1) {
     torch::NoGradGuard no_grad;
-    size_t f = 0;
     for (size_t k = 0; k < buffers.size(); ++k)
-      if (buffers[k].is_floating_point()) buffers[k].copy_(buffer_sum[f++].div_(static_cast<double>(accumulate)));
+      if (buffer_sum[k].defined()) buffers[k].copy_(buffer_sum[k].div_(static_cast<double>(accumulate)));
     for (auto& group : optimizer_->param_groups())
       for (auto& p : group.params())
         if (p.grad().defined()) p.grad().div_(static_cast<double>(accumulate));
