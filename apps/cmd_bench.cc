@@ -229,9 +229,11 @@ const std::vector<Benchmark>& Benchmarks() {
        BenchModel},
       {"preprocess", "preprocessing frames/s vs PNG-decode-only frames/s [SEQ_DIR --height --width]",
        BenchPreprocessCmd},
-      {"train", "train step (fw+bw nets, losses, backward, Adam) ms/frame vs Python [--config --frames --python --profile K]",
+      {"train", "train step (fw+bw nets, losses, backward, Adam) ms/frame vs Python [--config --frames --python --profile K "
+       "--precision fp32,bf16]",
        rdvo::cli::bench::BenchTrain},
-      {"infer", "streaming inference frames/s and peak RSS [--config small,paper --frames; 128x416 unless --height/--width]",
+      {"infer", "streaming inference frames/s and peak RSS [--config small,paper --frames --precision fp32,bf16; 128x416 "
+       "unless --height/--width]",
        rdvo::cli::bench::BenchInfer},
       {"gemm", "torch::mm 2048^2 GFLOP/s (SGEMM peak) vs the training step's convolution GFLOP/s [--config --python]",
        rdvo::cli::bench::BenchGemm},

@@ -42,6 +42,8 @@
 #include "model/export.h"
 #include "model/layers.h"
 #include "model/pose_net.h"
+#include "model/precision.h"
+#include "model/runtime.h"
 #include "model/sequence.h"
 #include "train/comm.h"
 #include "train/test_scene.h"
@@ -63,6 +65,7 @@ DECLARE_string(out);
 DECLARE_int32(profile);
 DECLARE_bool(python_tuned);
 DECLARE_string(train_preset);
+DECLARE_string(precision);
 DEFINE_bool(bench_multi_view, true,
             "bench train-rank: the curriculum's multi-view stage (false: the consecutive-view stage, as in the "
             "paper preset's first 20 epochs)");
@@ -101,6 +104,38 @@ std::string RunCapture(const std::string& cmd) {
 namespace {
 
 double Seconds(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// --precision as a comma-separated list (bench train/infer time each, in this order, in one run); throws for
+// an unknown name or bf16 on a CPU that cannot run it (model::CheckPrecision).
+std::vector<model::Precision> Precisions() {
+  std::vector<model::Precision> out;
+  for (const auto& name : SplitList(FLAGS_precision.empty() ? "fp32" : FLAGS_precision, ','))
+    out.push_back(model::ParsePrecision(name));
+  for (const auto p : out) model::CheckPrecision(p, model::DetectBf16Isa());  // throws where bf16 cannot run
+  if (out.empty()) throw std::invalid_argument("--precision lists no precision");
+  return out;
+}
+
+std::string CpuModelName() {
+  std::ifstream in("/proc/cpuinfo");
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("model name", 0) == 0) {
+      std::string v = line.substr(line.find(':') + 1);
+      v.erase(0, v.find_first_not_of(' '));
+      return v;
+    }
+  return "unknown";
+}
+
+// "CPU <model>; bf16 ISA <amx-bf16|avx512-bf16|avx512-emulated|none>; ATen CPU capability <in use>":
+// every benchmark states the machine it ran on, since the machines differ.
+void PrintMachine(const std::vector<model::Precision>& precisions) {
+  const model::Bf16Isa isa = model::DetectBf16Isa();
+  std::printf("machine: CPU %s; bf16 ISA %s; ATen CPU capability %s\n", CpuModelName().c_str(),
+              model::ToString(isa).c_str(), model::CpuCapabilityReport().c_str());
+  for (const auto p : precisions)
+    if (const std::string w = model::CheckPrecision(p, isa); !w.empty()) std::printf("%s\n", w.c_str());
+}
 
 // The presets of --config with --height/--width/--width_mult overrides (defaults: `fallback`).
 std::vector<model::ModelConfig> Configs(const std::string& fallback, int default_height = 0, int default_width = 0) {
@@ -314,13 +349,16 @@ struct TrainTiming {
 };
 
 TrainTiming TimeTrainStep(const model::ModelConfig& c, const train::TrainOptions& o, const train::TrainBatch& batch,
-                          int iters, int warmup, int profile, const std::string& export_path) {
+                          int iters, int warmup, int profile, const std::string& export_path,
+                          model::Precision precision = model::Precision::kFp32) {
   ResetPeakRss();
   torch::manual_seed(0);
   model::DepthNet depth(c);
   model::PoseNet pose(c);
   depth->train();
   pose->train();
+  depth->set_precision(precision);
+  pose->set_precision(precision);
   if (!export_path.empty()) model::ExportForPython(export_path, depth, pose);
   std::vector<torch::Tensor> params = depth->parameters();
   for (const auto& p : pose->parameters()) params.push_back(p);
@@ -377,104 +415,126 @@ int BenchTrain(int argc, char** argv) {
   std::vector<model::ModelConfig> configs;
   train::TrainOptions o;
   if (!LoadBenchSetup("rdvo bench train", &configs, &o)) return 1;
+  std::vector<model::Precision> precisions;
+  try {
+    precisions = Precisions();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rdvo bench train: %s\n", e.what());
+    return 1;
+  }
   const int threads = ApplyThreads();
   std::printf("rdvo bench train: threads %d, window T=%d, batch 1 (fw + bw = 2 sequences), loss preset %s (%s, "
               "multi-view), Adam; iters %d (+%d warmup)\n",
               threads, frames, FLAGS_train_preset.c_str(), train::ToString(o.mode).c_str(), FLAGS_iters,
               FLAGS_warmup);
+  PrintMachine(precisions);
   std::printf("step ms = fastest timed step (robust to other load), median = median step; ms/frame = step ms / T.\n"
               "conv GF/s = convolution FLOPs (fwd + 2x for bwd) / step time.\n\n");
-  std::printf("%-7s %-8s | %9s %9s %8s %8s %7s", "config", "HxW", "step ms", "median", "ms/frame", "RSS MB",
-              "conv GF/s");
+  std::printf("%-7s %-8s %-4s | %9s %9s %8s %8s %7s", "config", "HxW", "prec", "step ms", "median", "ms/frame",
+              "RSS MB", "conv GF/s");
   if (FLAGS_python)
     std::printf(" | %9s %9s %8s %8s | %7s %9s", "py step", "py median", "py ms/fr", "py RSS", "ratio x", "max rel d");
   if (FLAGS_python && FLAGS_python_tuned) std::printf(" | %9s %7s", "py malloc", "ratio x");
   std::printf("\n");
   int rc = 0;
   for (const auto& c : configs) {
-    const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
-    const std::string weights = TempPath("weights.pt"), input = TempPath("input.pt");
-    const std::string cfg_json = TempPath("config.json"), loss_json = TempPath("loss.json");
-    TrainTiming t;
-    json py, py_tuned;
-    std::string py_profile;
-    try {
-      const train::TrainBatch batch = SceneBatch(c, frames, 7);
-      if (o.loss.supervised && !batch.depth.defined()) throw std::runtime_error("the scene has no depth");
-      t = TimeTrainStep(c, o, batch, FLAGS_iters, FLAGS_warmup, FLAGS_profile, FLAGS_python ? weights : "");
-      if (FLAGS_python) {
-        c10::Dict<std::string, torch::Tensor> in;
-        in.insert("images", batch.images.contiguous());
-        in.insert("K", batch.K.contiguous());
-        if (batch.depth.defined()) in.insert("depth", batch.depth.contiguous());
-        const auto bytes = torch::pickle_save(c10::IValue(in));
-        std::ofstream(input, std::ios::binary).write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-        std::ofstream(cfg_json) << c.ToJson().dump();
-        std::ofstream(loss_json) << LossJson(o).dump();
-        auto run = [&](const std::string& env, int profile, std::string* text) {
-          const std::string out = RunCapture(
-              env + FLAGS_python_bin + " " RDVO_SOURCE_DIR "/bench/train_ref.py --config-json " + cfg_json +
-              " --loss-json " + loss_json + " --weights " + weights + " --input " + input + " --threads " +
-              std::to_string(threads) + " --iters " + std::to_string(FLAGS_iters) + " --warmup " +
-              std::to_string(FLAGS_warmup) + " --profile " + std::to_string(profile));
-          const auto pos = out.rfind("\n{");
-          if (text != nullptr && pos != std::string::npos) *text = out.substr(0, pos);
-          return json::parse(pos == std::string::npos ? out : out.substr(pos + 1));
-        };
-        py = run("", FLAGS_profile, &py_profile);
-        // The same allocator settings as rdvo's (model/runtime.h), through glibc's tunables.
-        if (FLAGS_python_tuned)
-          py_tuned = run("GLIBC_TUNABLES=glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold=1073741824:"
-                         "glibc.malloc.top_pad=67108864 ",
-                         0, nullptr);
-      }
-    } catch (const std::exception& e) {
-      std::fprintf(stderr, "rdvo bench train: %s failed: %s\n", c.name.c_str(), e.what());
-      for (const auto& f : {weights, input, cfg_json, loss_json}) fs::remove(f);
-      return 1;
-    }
-    for (const auto& f : {weights, input, cfg_json, loss_json}) fs::remove(f);
-    const double conv_flops = 3.0 * 2.0 * ConvForwardMacs(c) * 2 * frames;  // fwd + bwd, 2 sequences
-    std::printf("%-7s %-8s | %9.1f %9.1f %8.1f %8.0f %7.1f", c.name.c_str(), size.c_str(), t.step_ms, t.median_ms,
-                t.step_ms / frames, t.peak_rss_mb, conv_flops / (t.step_ms * 1e6));
-    if (FLAGS_python) {
-      const double ps = py.at("step_ms");
-      double max_rel = 0;
-      const bool comparable = FLAGS_train_preset != "official";
-      for (const auto& [k, v] : t.first_terms) {
-        if (!comparable) break;
-        if (!py.at("terms").contains(k)) {
-          std::printf("\n  WARNING: Python has no loss term '%s'", k.c_str());
-          rc = 1;
-          continue;
+    double fp32_step_ms = 0;
+    for (const model::Precision precision : precisions) {
+      const std::string prec = model::ToString(precision);
+      const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
+      const std::string weights = TempPath("weights.pt"), input = TempPath("input.pt");
+      const std::string cfg_json = TempPath("config.json"), loss_json = TempPath("loss.json");
+      TrainTiming t;
+      json py, py_tuned;
+      std::string py_profile;
+      try {
+        const train::TrainBatch batch = SceneBatch(c, frames, 7);
+        if (o.loss.supervised && !batch.depth.defined()) throw std::runtime_error("the scene has no depth");
+        t = TimeTrainStep(c, o, batch, FLAGS_iters, FLAGS_warmup, FLAGS_profile, FLAGS_python ? weights : "", precision);
+        if (FLAGS_python) {
+          c10::Dict<std::string, torch::Tensor> in;
+          in.insert("images", batch.images.contiguous());
+          in.insert("K", batch.K.contiguous());
+          if (batch.depth.defined()) in.insert("depth", batch.depth.contiguous());
+          const auto bytes = torch::pickle_save(c10::IValue(in));
+          std::ofstream(input, std::ios::binary).write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+          std::ofstream(cfg_json) << c.ToJson().dump();
+          std::ofstream(loss_json) << LossJson(o).dump();
+          auto run = [&](const std::string& env, int profile, std::string* text) {
+            const std::string out = RunCapture(
+                env + FLAGS_python_bin + " " RDVO_SOURCE_DIR "/bench/train_ref.py --config-json " + cfg_json +
+                " --loss-json " + loss_json + " --weights " + weights + " --input " + input + " --threads " +
+                std::to_string(threads) + " --iters " + std::to_string(FLAGS_iters) + " --warmup " +
+                std::to_string(FLAGS_warmup) + " --profile " + std::to_string(profile) + " --precision " + prec);
+            const auto pos = out.rfind("\n{");
+            if (text != nullptr && pos != std::string::npos) *text = out.substr(0, pos);
+            return json::parse(pos == std::string::npos ? out : out.substr(pos + 1));
+          };
+          py = run("", FLAGS_profile, &py_profile);
+          // The same allocator settings as rdvo's (model/runtime.h), through glibc's tunables.
+          if (FLAGS_python_tuned)
+            py_tuned = run("GLIBC_TUNABLES=glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold=1073741824:"
+                           "glibc.malloc.top_pad=67108864 ",
+                           0, nullptr);
         }
-        const double pv = py.at("terms").at(k);
-        max_rel = std::max(max_rel, std::abs(pv - v) / std::max(1e-12, std::abs(v)));
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "rdvo bench train: %s failed: %s\n", c.name.c_str(), e.what());
+        for (const auto& f : {weights, input, cfg_json, loss_json}) fs::remove(f);
+        return 1;
       }
-      std::printf(" | %9.1f %9.1f %8.1f %8.0f | %7.2f %9.1e", ps, py.at("median_step_ms").get<double>(), ps / frames,
-                  py.at("peak_rss_mb").get<double>(), ps / t.step_ms, max_rel);
-      if (FLAGS_python_tuned) {
-        const double pt = py_tuned.at("step_ms");
-        std::printf(" | %9.1f %7.2f", pt, pt / t.step_ms);
+      for (const auto& f : {weights, input, cfg_json, loss_json}) fs::remove(f);
+      const double conv_flops = 3.0 * 2.0 * ConvForwardMacs(c) * 2 * frames;  // fwd + bwd, 2 sequences
+      std::printf("%-7s %-8s %-4s | %9.1f %9.1f %8.1f %8.0f %7.1f", c.name.c_str(), size.c_str(), prec.c_str(),
+                  t.step_ms, t.median_ms, t.step_ms / frames, t.peak_rss_mb, conv_flops / (t.step_ms * 1e6));
+      if (FLAGS_python) {
+        const double ps = py.at("step_ms");
+        double max_rel = 0;
+        const bool comparable = FLAGS_train_preset != "official";
+        // bf16 rounds the convolutions' inputs differently on the two sides (the same kernels, but rdvo's
+        // zero-state ConvLSTM skips the h half): the first-step terms agree to bf16's precision only.
+        const double tolerance = precision == model::Precision::kBf16 ? 2e-2 : 1e-3;
+        for (const auto& [k, v] : t.first_terms) {
+          if (!comparable) break;
+          if (!py.at("terms").contains(k)) {
+            std::printf("\n  WARNING: Python has no loss term '%s'", k.c_str());
+            rc = 1;
+            continue;
+          }
+          const double pv = py.at("terms").at(k);
+          max_rel = std::max(max_rel, std::abs(pv - v) / std::max(1e-12, std::abs(v)));
+        }
+        std::printf(" | %9.1f %9.1f %8.1f %8.0f | %7.2f %9.1e", ps, py.at("median_step_ms").get<double>(), ps / frames,
+                    py.at("peak_rss_mb").get<double>(), ps / t.step_ms, max_rel);
+        if (FLAGS_python_tuned) {
+          const double pt = py_tuned.at("step_ms");
+          std::printf(" | %9.1f %7.2f", pt, pt / t.step_ms);
+        }
+        if (!comparable) std::printf("\n  note: official's loss graph is not in bench/train_ref.py: terms not compared");
+        if (max_rel > tolerance) {
+          std::printf("\n  WARNING: the first-step loss terms differ between rdvo and Python:");
+          for (const auto& [k, v] : t.first_terms)
+            std::printf(" %s %.6g/%.6g", k.c_str(), v, py.at("terms").value(k, std::nan("")));
+          rc = 1;
+        }
       }
-      if (!comparable) std::printf("\n  note: official's loss graph is not in bench/train_ref.py: terms not compared");
-      if (max_rel > 1e-3) {
-        std::printf("\n  WARNING: the first-step loss terms differ between rdvo and Python:");
-        for (const auto& [k, v] : t.first_terms)
-          std::printf(" %s %.6g/%.6g", k.c_str(), v, py.at("terms").value(k, std::nan("")));
-        rc = 1;
-      }
-    }
-    std::printf("\n");
-    if (FLAGS_profile > 0) {
-      std::printf("\n  rdvo, one profiled step (%.0f ms with the profiler on; conv fwd+bwd %.0f ms = %.1f GFLOP/s):\n",
-                  t.profiled_ms, ConvMs(t.ops), conv_flops / (ConvMs(t.ops) * 1e6));
-      PrintOps(t.ops, t.profiled_ms, FLAGS_profile);
-      if (FLAGS_python) std::printf("\n  Python, one profiled step:\n%s\n", py_profile.c_str());
+      if (precision == model::Precision::kFp32) fp32_step_ms = t.step_ms;
+      if (precision != model::Precision::kFp32 && fp32_step_ms > 0)
+        std::printf("\n  %s: %.2fx rdvo fp32's step", prec.c_str(), fp32_step_ms / t.step_ms);
       std::printf("\n");
+      if (FLAGS_profile > 0) {
+        std::printf("\n  rdvo, one profiled step (%.0f ms with the profiler on; conv fwd+bwd %.0f ms = %.1f GFLOP/s):\n",
+                    t.profiled_ms, ConvMs(t.ops), conv_flops / (ConvMs(t.ops) * 1e6));
+        PrintOps(t.ops, t.profiled_ms, FLAGS_profile);
+        if (FLAGS_python) std::printf("\n  Python, one profiled step:\n%s\n", py_profile.c_str());
+        std::printf("\n");
+      }
+      std::fflush(stdout);
     }
-    std::fflush(stdout);
   }
+  if (precisions.size() > 1)
+    std::printf("\nprec = the nets' precision (model/precision.h; Python: autocast around each net call and each "
+                "sequence, the same casts). RSS MB after the first precision includes the heap it kept (model/runtime.h): compare peak "
+                "RSS from separate runs.\n");
   if (FLAGS_python)
     std::printf("\nratio x = Python step / rdvo step (> 1: rdvo is faster); max rel d = largest relative difference of "
                 "the first step's loss terms (same weights and input); py malloc = Python with rdvo's allocator "
@@ -490,45 +550,54 @@ int BenchInfer(int argc, char** argv) {
     return 1;
   }
   std::vector<model::ModelConfig> configs;
+  std::vector<model::Precision> precisions;
   try {
     configs = Configs("small,paper", 128, 416);
+    precisions = Precisions();
   } catch (const std::exception& e) {
     std::fprintf(stderr, "rdvo bench infer: %s\n", e.what());
     return 1;
   }
   const int threads = ApplyThreads();
   std::printf("rdvo bench infer: streaming (SequenceRunner, state carried), eval mode, InferenceMode, batch 1, "
-              "threads %d, %d frames (+%d warmup)\n\n",
+              "threads %d, %d frames (+%d warmup)\n",
               threads, frames, FLAGS_warmup);
-  std::printf("%-7s %-8s %8s %8s %10s %8s\n", "config", "HxW", "ms/frame", "frames/s", "median fps", "RSS MB");
+  PrintMachine(precisions);
+  std::printf("\n%-7s %-8s %-4s %8s %8s %10s %8s\n", "config", "HxW", "prec", "ms/frame", "frames/s", "median fps",
+              "RSS MB");
   for (const auto& c : configs) {
-    ResetPeakRss();
-    torch::manual_seed(0);
-    model::DepthNet depth(c);
-    model::PoseNet pose(c);
-    depth->eval();
-    pose->eval();
-    const torch::Tensor video = torch::rand({frames + FLAGS_warmup, 1, 3, c.height, c.width});
-    double ms = 0;
-    std::vector<double> per_frame;
-    {
-      c10::InferenceMode guard;
-      model::SequenceRunner runner(depth, pose);
-      for (int i = 0; i < FLAGS_warmup; ++i) runner.Step(video[i]);
-      const auto t_all = Clock::now();
-      for (int i = 0; i < frames; ++i) {
-        const auto t0 = Clock::now();
-        const auto out = runner.Step(video[FLAGS_warmup + i]);
-        (void)out.inv_depth.data_ptr<float>();
-        per_frame.push_back(Seconds(t0) * 1e3);
+    for (const model::Precision precision : precisions) {
+      ResetPeakRss();
+      torch::manual_seed(0);
+      model::DepthNet depth(c);
+      model::PoseNet pose(c);
+      depth->eval();
+      pose->eval();
+      depth->set_precision(precision);
+      pose->set_precision(precision);
+      const torch::Tensor video = torch::rand({frames + FLAGS_warmup, 1, 3, c.height, c.width});
+      double ms = 0;
+      std::vector<double> per_frame;
+      {
+        c10::InferenceMode guard;
+        model::SequenceRunner runner(depth, pose);
+        for (int i = 0; i < FLAGS_warmup; ++i) runner.Step(video[i]);
+        const auto t_all = Clock::now();
+        for (int i = 0; i < frames; ++i) {
+          const auto t0 = Clock::now();
+          const auto out = runner.Step(video[FLAGS_warmup + i]);
+          (void)out.inv_depth.data_ptr<float>();
+          per_frame.push_back(Seconds(t0) * 1e3);
+        }
+        ms = Seconds(t_all) * 1e3 / frames;
       }
-      ms = Seconds(t_all) * 1e3 / frames;
+      std::sort(per_frame.begin(), per_frame.end());
+      const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
+      std::printf("%-7s %-8s %-4s %8.1f %8.1f %10.1f %8.0f\n", c.name.c_str(), size.c_str(),
+                  model::ToString(precision).c_str(), ms, 1e3 / ms, 1e3 / per_frame[per_frame.size() / 2],
+                  PeakRssMb());
+      std::fflush(stdout);
     }
-    std::sort(per_frame.begin(), per_frame.end());
-    const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
-    std::printf("%-7s %-8s %8.1f %8.1f %10.1f %8.0f\n", c.name.c_str(), size.c_str(), ms, 1e3 / ms,
-                1e3 / per_frame[per_frame.size() / 2], PeakRssMb());
-    std::fflush(stdout);
   }
   return 0;
 }

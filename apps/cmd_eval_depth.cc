@@ -10,6 +10,7 @@
 #include "apps/command.h"
 #include "eval/depth_metrics.h"
 #include "eval/eigen_split.h"
+#include "model/precision.h"
 
 DECLARE_string(pred);  // shared (apps/shared_flags.cc): folder of predicted depth (*.png uint16 m*256 or *.npy)
 DECLARE_string(gt);    // shared: folder of ground-truth depth, files matched to --pred by name (0 = no value)
@@ -28,6 +29,7 @@ DEFINE_bool(skip_missing, false,
 DEFINE_int64(max_lines, 0, "With --split: evaluate only the first N lines of the list (0 = all)");
 DECLARE_string(checkpoint);   // shared: model checkpoint directory (--split)
 DECLARE_string(kitti_raw);    // shared: KITTI raw root (--split)
+DECLARE_string(precision);    // shared: the nets' precision (--split)
 DECLARE_bool(json);           // --json (defined once in the binary)
 DECLARE_double(max_depth);    // --max-depth (defined once in the binary; eval-depth's default is 80 m)
 DECLARE_double(camera_height);  // --camera-height (apps/shared_flags.cc)
@@ -54,6 +56,9 @@ int RunSplit(eval::DepthEvalOptions depth) {
   if (FLAGS_checkpoint.empty()) throw std::invalid_argument("--split eigen needs --checkpoint");
   if (FLAGS_kitti_raw.empty()) throw std::invalid_argument("--split eigen needs --kitti-raw");
   cli::ApplyThreads();
+  const model::Precision precision = model::ParsePrecision(FLAGS_precision);
+  if (const std::string w = model::CheckPrecision(precision, model::DetectBf16Isa()); !w.empty())
+    std::fprintf(stderr, "rdvo eval-depth: %s\n", w.c_str());
   eval::EigenEvalOptions o;
   o.kitti_raw = FLAGS_kitti_raw;
   o.split_file = FindSplitFile();
@@ -73,7 +78,7 @@ int RunSplit(eval::DepthEvalOptions depth) {
   }
   o.depth = depth;
   o.Check();
-  const eval::EigenEvalResult r = eval::EvaluateEigenSplit(o, eval::CheckpointPredictorFactory(FLAGS_checkpoint));
+  const eval::EigenEvalResult r = eval::EvaluateEigenSplit(o, eval::CheckpointPredictorFactory(FLAGS_checkpoint, precision));
   if (FLAGS_json) {
     nlohmann::json j = eval::ToJson(r, FLAGS_per_image);
     j["checkpoint"] = FLAGS_checkpoint;
@@ -83,10 +88,11 @@ int RunSplit(eval::DepthEvalOptions depth) {
     j["median_scaling"] = depth.median_scaling;
     j["median_scaling_from"] = median_source;
     if (o.camera_height > 0) j["camera_height"] = o.camera_height;
+    j["precision"] = model::ToString(precision);
     std::printf("%s\n", j.dump(2).c_str());
   } else {
-    std::printf("checkpoint %s (median scaling %s, from %s)\n%s", FLAGS_checkpoint.c_str(),
-                depth.median_scaling ? "on" : "off", median_source.c_str(),
+    std::printf("checkpoint %s (median scaling %s, from %s; precision %s)\n%s", FLAGS_checkpoint.c_str(),
+                depth.median_scaling ? "on" : "off", median_source.c_str(), model::ToString(precision).c_str(),
                 eval::FormatEigenReport(r, depth).c_str());
     if (o.camera_height > 0) {
       for (const auto& w : r.windows) {
@@ -117,8 +123,10 @@ int Run(int argc, char** argv) {
                                   "run `rdvo infer --camera-height` and score its metric depth without --median-scaling");
     if (!FLAGS_windows.empty() || FLAGS_skip_missing || !FLAGS_split_file.empty() || FLAGS_max_lines != 0)
       throw std::invalid_argument("--windows, --split-file, --skip-missing and --max-lines need --split eigen");
-    if (!FLAGS_checkpoint.empty() || !FLAGS_kitti_raw.empty())
-      throw std::invalid_argument("--checkpoint/--kitti-raw need --split eigen (folder mode scores --pred vs --gt)");
+    if (!FLAGS_checkpoint.empty() || !FLAGS_kitti_raw.empty() ||
+        !gflags::GetCommandLineFlagInfoOrDie("precision").is_default)
+      throw std::invalid_argument(
+          "--checkpoint/--kitti-raw/--precision need --split eigen (folder mode scores --pred vs --gt)");
     if (FLAGS_pred.empty() || FLAGS_gt.empty()) throw std::invalid_argument("--pred and --gt are required");
     const eval::DepthSummary s = eval::EvaluateDepthFolders(FLAGS_pred, FLAGS_gt, options);
     if (FLAGS_json) {
@@ -145,5 +153,5 @@ RDVO_REGISTER_COMMAND("eval-depth", "Score predicted depth with the Eigen protoc
                       "rdvo eval-depth --pred DIR --gt DIR [--crop garg|eigen|none] [--min-depth 1e-3] "
                       "[--max-depth 80] [--median-scaling] [--json]\n"
                       "       rdvo eval-depth --split eigen --kitti-raw ROOT --checkpoint CKPT [--split-file LIST] "
-                      "[--windows 1,3,5,10,20,all] [--skip-missing] [--json]",
+                      "[--windows 1,3,5,10,20,all] [--skip-missing] [--precision fp32|bf16] [--json]",
                       Run);

@@ -11,6 +11,8 @@
 
 #include "apps/command.h"
 #include "model/config.h"
+#include "model/precision.h"
+#include "model/runtime.h"
 #include "train/comm.h"
 #include "train/shard_source.h"
 #include "train/trainer.h"
@@ -19,6 +21,7 @@ DECLARE_string(out);
 DECLARE_string(config);
 DECLARE_string(mode);
 DECLARE_uint64(seed);
+DECLARE_string(precision);
 
 DEFINE_string(data, "", "train: training shards (manifest.json or its folder)");
 DEFINE_string(val_data, "", "train: held-out shards for depth metrics every --val-every steps");
@@ -186,6 +189,7 @@ int Run(int argc, char** argv) {
     o.tb_image_every = FLAGS_tb_image_every;
     o.seed = FLAGS_seed;
     o.shuffle = FLAGS_shuffle;
+    o.precision = rdvo::model::ParsePrecision(FLAGS_precision);
     auto& r = o.loss.reprojection;
     auto& w = o.loss.weights;
     if (!FLAGS_photometric.empty()) r.photometric = rdvo::train::ParsePhotometricKind(FLAGS_photometric);
@@ -258,6 +262,17 @@ int Run(int argc, char** argv) {
       if (o.mode != rdvo::train::TrainMode::kSupervised)
         std::printf("rdvo train: note: the released code trains supervised only; unsupervised `official` adds rdvo's "
                     "edge-aware smoothness\n");
+    }
+    {
+      // Every rank checks its own CPU (ranks may sit on different machines); rank 0 reports.
+      const auto isa = rdvo::model::DetectBf16Isa();
+      const std::string warning = rdvo::model::CheckPrecision(o.precision, isa);
+      if (comm.is_root()) {
+        std::printf("rdvo train: precision %s (CPU bf16: %s; ATen CPU capability %s)\n",
+                    rdvo::model::ToString(o.precision).c_str(), rdvo::model::ToString(isa).c_str(),
+                    rdvo::model::CpuCapabilityReport().c_str());
+        if (!warning.empty()) std::fprintf(stderr, "rdvo train: %s\n", warning.c_str());
+      }
     }
     rdvo::train::Trainer trainer(o, cfg, train, val, comm, FLAGS_out, FLAGS_resume);
     const auto s = trainer.Run();

@@ -14,6 +14,8 @@
 #include "apps/command.h"
 #include "model/runtime.h"
 
+DECLARE_string(precision);  // apps/shared_flags.cc
+
 namespace rdvo::cli {
 namespace {
 
@@ -155,6 +157,8 @@ int main(int argc, char** argv) {
   gflags::SetVersionString(RDVO_VERSION);
   if (!getenv("GLOG_logtostderr") && !getenv("GLOG_log_dir")) FLAGS_logtostderr = true;
   gflags::ParseCommandLineFlags(&sub_argc, &sub_argv, /*remove_flags=*/true);
+  // ATen's AVX-512 kernels for a bf16 run (model/runtime.h); --precision may be a list (`rdvo bench`).
+  rdvo::model::ConfigureCpuCapability(FLAGS_precision.find("bf16") != std::string::npos);
   google::InitGoogleLogging(program.c_str());
   google::InstallFailureSignalHandler();
   // Commands report their own errors; this is the backstop for one that escapes (e.g. a bad --threads

@@ -40,6 +40,10 @@ DEFINE_uint64(seed, 0, "Random seed (synth: scene seed, sequence k uses seed + k
 RDVO_SHARED(seed, "synth,train");
 DEFINE_bool(json, false, "Print JSON instead of text tables");
 RDVO_SHARED(json, "inspect,eval-depth,eval-odom,bench");
+DEFINE_string(precision, "fp32",
+              "Precision of the nets: fp32 | bf16 (CPU autocast: convolutions in bfloat16 on AMX / AVX512-BF16; "
+              "weights, optimiser state, norms, LSTM gates, losses and geometry in float32; model/precision.h)");
+RDVO_SHARED(precision, "train,infer,bench,eval-depth");
 DEFINE_double(max_depth, 0,
               "Maximum depth in metres (eval-depth: valid gt < max-depth, default 80; synth: farther hits are "
               "sky, default 200)");

@@ -6,7 +6,7 @@ the C++ code from the same description, with the same parameter names, so that
   * model/export_test.cc can load rdvo's exported weights here and compare the outputs.
 
 Modes:
-  bench:  model_ref.py --config-json CFG --threads N --frames T [--iters I] [--warmup W]
+  bench:  model_ref.py --config-json CFG --threads N --frames T [--iters I] [--warmup W] [--precision bf16]
           prints one JSON line {"forward_ms_per_frame", "fwbw_ms_per_frame", "peak_rss_mb", params...}
   check:  model_ref.py --config-json CFG --check-weights W.pt --check-input IN.pt --check-output OUT.pt
           loads rdvo's export, runs the sequence in IN["images"] in eval mode, saves inv_depth/pose_vec.
@@ -28,6 +28,21 @@ DEFAULTS = dict(
     depth_out_channels=16, inv_depth_scale=10.0, inv_depth_min=0.01,
     pose_conv_channels=[32, 64, 128, 256, 256, 256, 512], pose_lstm_channels=[32, 64, 128, 256, 256, 256, 512],
     pose_kernels=[3] * 7, pose_scale=0.01, bn_scale=True, tf_same_padding=False, depth_head="rdvo")
+
+
+# "bf16": the nets run as rdvo's --precision bf16 does (model/precision.h), with torch.cpu.amp.autocast
+# (bfloat16) around each net call and around each run_sequence (the weight-cast cache); the norms, the
+# ConvLSTM gates and state and the output heads in float32.
+PRECISION = "fp32"
+
+
+def autocast():
+    return torch.cpu.amp.autocast(enabled=PRECISION == "bf16", dtype=torch.bfloat16)
+
+
+def f32(x):
+    """x in float32; x itself when it already is (so that fp32 graphs, e.g. the ONNX export's, get no Cast)."""
+    return x if x.dtype == torch.float32 else x.float()
 
 
 def zero_pad(x, pads):
@@ -80,7 +95,7 @@ class ConvNormAct(nn.Module):
     def forward(self, x):
         y = self.tf_same_conv(x) if self.tf_same else self.conv(x)
         if self.norm is not None:
-            y = self.norm(y)
+            y = self.norm(f32(y))
         if self.act == "leaky":
             y = F.leaky_relu_(y, self.slope)
         elif self.act == "relu":
@@ -104,7 +119,7 @@ class ConvLSTMCell(nn.Module):
             c = h
         else:
             h, c = state
-        gates = self.conv(torch.cat([x, h], 1))
+        gates = f32(self.conv(torch.cat([x, h], 1)))
         sig = torch.sigmoid(gates[:, :3 * n])
         g = torch.tanh(gates[:, 3 * n:])
         c2 = torch.addcmul(sig[:, n:2 * n] * c, sig[:, :n], g)
@@ -147,6 +162,10 @@ class DepthNet(nn.Module):
             self.out_conv = nn.Conv2d(out, 1, 3, padding=1)
 
     def forward(self, frame, state):
+        with autocast():
+            return self.forward_fp(frame, state)
+
+    def forward_fp(self, frame, state):
         skips, nxt = [], []
         x = frame
         for l in range(7):
@@ -161,7 +180,8 @@ class DepthNet(nn.Module):
         up = crop_or_pad(self.out_up(x), frame.shape[2], frame.shape[3])
         if self.out_dec is not None:
             up = self.out_dec(up)
-        xi = torch.sigmoid(self.out_conv(up)) * self.cfg["inv_depth_scale"] + self.cfg["inv_depth_min"]
+        with torch.cpu.amp.autocast(enabled=False):
+            xi = torch.sigmoid(self.out_conv(f32(up))) * self.cfg["inv_depth_scale"] + self.cfg["inv_depth_min"]
         return xi, nxt
 
 
@@ -179,13 +199,18 @@ class PoseNet(nn.Module):
         self.out_conv = nn.Conv2d(cin, 6, 1)
 
     def forward(self, frame, inv_depth, state):
+        with autocast():
+            return self.forward_fp(frame, inv_depth, state)
+
+    def forward_fp(self, frame, inv_depth, state):
         x = torch.cat([frame, inv_depth], 1)
         nxt = []
         for l in range(7):
             y = getattr(self, "enc%d" % l)(x)
             x, s = getattr(self, "enc%d_lstm" % l)(y, None if state is None else state[l])
             nxt.append(s)
-        raw = self.out_conv(x).mean(dim=(2, 3))
+        with torch.cpu.amp.autocast(enabled=False):
+            raw = self.out_conv(f32(x)).mean(dim=(2, 3))
         ts = self.cfg.get("pose_translation_scale", self.cfg["pose_scale"])
         if ts == self.cfg["pose_scale"]:
             return raw * self.cfg["pose_scale"], nxt
@@ -193,15 +218,18 @@ class PoseNet(nn.Module):
 
 
 def run_sequence(depth, pose, images):
-    ds = ps = None
-    xis, poses = [], []
-    for t in range(images.shape[1]):
-        frame = images[:, t]
-        xi, ds = depth(frame, ds)
-        p, ps = pose(frame, xi, ps)
-        xis.append(xi)
-        poses.append(torch.zeros_like(p) if t == 0 else p)  # first frame: identity
-    return torch.stack(xis, 1), torch.stack(poses, 1)
+    # bf16: one autocast region around the whole sequence, so the weights are cast once per call (autocast's
+    # cache), as rdvo's model::CastCacheScope does; the nets' own regions nest inside it.
+    with autocast():
+        ds = ps = None
+        xis, poses = [], []
+        for t in range(images.shape[1]):
+            frame = images[:, t]
+            xi, ds = depth(frame, ds)
+            p, ps = pose(frame, xi, ps)
+            xis.append(xi)
+            poses.append(torch.zeros_like(p) if t == 0 else p)  # first frame: identity
+        return torch.stack(xis, 1), torch.stack(poses, 1)
 
 
 def reset_peak_rss():
@@ -230,7 +258,10 @@ def main():
     ap.add_argument("--check-weights")
     ap.add_argument("--check-input")
     ap.add_argument("--check-output")
+    ap.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
     a = ap.parse_args()
+    global PRECISION
+    PRECISION = a.precision
     with open(a.config_json) as f:
         user = json.load(f)
     cfg = dict(DEFAULTS)

@@ -9,7 +9,7 @@ the step is: zero_grad, forward of S_fw and S_bw as one batch of 2B, pose vector
 (Euler), all loss terms, backward, Adam.
 
   train_ref.py --config-json CFG --loss-json LOSS --weights W.pt --input IN.pt --threads N
-               [--iters I] [--warmup W] [--profile K]
+               [--iters I] [--warmup W] [--profile K] [--precision fp32|bf16]
 
 W.pt is rdvo's export (model/export.h) of the very weights the C++ side times, IN.pt holds
 {"images" [B,T,3,H,W], "K" [B,3,3], optionally "depth" [B,T,1,H,W]}; the first (untimed) step's loss
@@ -323,7 +323,11 @@ def main():
     ap.add_argument("--iters", type=int, default=3)
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--profile", type=int, default=0, help="print the top-K ops of one step (autograd profiler)")
+    ap.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
+                    help="bf16: torch.cpu.amp.autocast(bfloat16) around each net call and each sequence, as rdvo "
+                         "--precision bf16 (bench/model_ref.py PRECISION); losses and geometry in float32")
     a = ap.parse_args()
+    model_ref.PRECISION = a.precision
     with open(a.config_json) as f:
         cfg = dict(model_ref.DEFAULTS)
         cfg.update(json.load(f))
@@ -369,7 +373,7 @@ def main():
         print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=a.profile))
     print(json.dumps(dict(config=cfg["name"], threads=a.threads, batch=B, frames=T, step_ms=step_ms,
                           median_step_ms=median_ms, ms_per_frame=step_ms / (B * T), terms=first_terms, peak_rss_mb=rss,
-                          torch=torch.__version__)))
+                          precision=a.precision, torch=torch.__version__)))
     return 0
 
 

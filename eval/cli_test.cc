@@ -157,6 +157,53 @@ TEST_F(EvalCli, InferMatchesTheStreamingLibrary) {
   EXPECT_EQ(info["timestamps_from_source"], true);
 }
 
+// --precision bf16: the CLI's depth and poses are the library's with the nets in bf16 (the same computation in
+// another process: equal up to the NPY encoding), and infer.json states the precision and the ISA.
+TEST_F(EvalCli, InferInBf16IsTheLibrarysBf16) {
+  RDVO_REQUIRE_PREREQUISITE(!shared_.empty(), "../shared/data (real KITTI samples)");
+  const fs::path ckpt = MakeCheckpoint(), out = tmp_ / "pred_bf16";
+  const fs::path images = Drive0023() / "image_02" / "data";
+  const CommandResult r = RunCommand(RdvoBin() + " infer --threads 1 --npy --precision bf16 --max-frames 3 --checkpoint " +
+                                     Q(ckpt) + " --input " + Q(images) + " --out " + Q(out));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  model::LoadedModel m = model::LoadModel(ckpt.string());
+  m.depth->set_precision(model::Precision::kBf16);
+  m.pose->set_precision(model::Precision::kBf16);
+  StreamingInference bf16(m.depth, m.pose, m.config);
+  model::LoadedModel m32 = model::LoadModel(ckpt.string());
+  StreamingInference fp32(m32.depth, m32.pose, m32.config);
+  const auto kitti = geometry::ReadPoseFile((out / "poses_kitti.txt").string());
+  ASSERT_EQ(kitti.size(), 3u);
+  double gap_fp32 = 0;
+  for (int f = 0; f < 3; ++f) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%010d", f);
+    cv::Mat rgb;
+    cv::cvtColor(cv::imread((images / (std::string(name) + ".png")).string()), rgb, cv::COLOR_BGR2RGB);
+    const torch::Tensor frame = FrameToTensor(rgb, m.config.height, m.config.width);
+    const auto res = bf16.Step(frame);
+    const auto res32 = fp32.Step(frame);
+    const torch::Tensor depth = 1.0 / res.inv_depth.reshape({m.config.height, m.config.width}).to(torch::kFloat64);
+    const torch::Tensor depth32 = 1.0 / res32.inv_depth.reshape({m.config.height, m.config.width}).to(torch::kFloat64);
+    gap_fp32 = std::max(gap_fp32, ((depth - depth32).abs() / depth32).max().item<double>());
+    const cv::Mat npy = ReadDepthFile((out / "npy" / (std::string(name) + ".npy")).string());
+    double max_npy = 0;
+    for (int y = 0; y < npy.rows; ++y)
+      for (int x = 0; x < npy.cols; ++x) {
+        const double d = depth[y][x].item<double>();
+        max_npy = std::max(max_npy, std::abs(npy.at<float>(y, x) - d) / d);
+      }
+    EXPECT_LT(max_npy, 1e-6) << name;
+    EXPECT_LT((kitti.T_world_cam[f] - res.T_world_cam).cwiseAbs().maxCoeff(), 1e-6) << name;
+  }
+  EXPECT_GT(gap_fp32, 1e-4) << "bf16 gave fp32's depth";
+  std::ifstream in(out / "infer.json");
+  nlohmann::json info;
+  in >> info;
+  EXPECT_EQ(info.value("precision", ""), "bf16");
+  EXPECT_EQ(info.value("bf16_isa", ""), model::ToString(model::DetectBf16Isa()));
+}
+
 TEST_F(EvalCli, InferRejectsBadInputs) {
   const fs::path ckpt = MakeCheckpoint();
   ExpectCliError("infer --checkpoint " + Q(ckpt) + " --input " + Q(tmp_ / "nope") + " --out " + Q(tmp_ / "o"),
@@ -171,6 +218,9 @@ TEST_F(EvalCli, InferRejectsBadInputs) {
   ExpectCliError("infer --checkpoint " + Q(tmp_ / "nockpt") + " --input " + Q(tmp_ / "bad") + " --out " + Q(tmp_ / "o"),
                  {(tmp_ / "nockpt").string()});
   ExpectCliError("infer --checkpoint " + Q(ckpt) + " --input " + Q(tmp_ / "bad"), {"--out is required"});
+  ExpectCliError("infer --precision fp16 --checkpoint " + Q(ckpt) + " --input " + Q(tmp_ / "bad") + " --out " +
+                     Q(tmp_ / "o"),
+                 {"unknown precision 'fp16' (expected fp32 or bf16)"});
 }
 
 // The scene's frames as an MJPG .avi at `fps` (and, with `originals`, each frame as originals/%06d.png);

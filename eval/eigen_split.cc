@@ -387,10 +387,12 @@ class CheckpointPredictor : public DepthStreamPredictor {
 
 }  // namespace
 
-DepthPredictorFactory CheckpointPredictorFactory(const std::string& checkpoint) {
+DepthPredictorFactory CheckpointPredictorFactory(const std::string& checkpoint, model::Precision precision) {
   auto model = std::make_shared<model::LoadedModel>(model::LoadModel(checkpoint));
   model->depth->eval();
   model->pose->eval();
+  model->depth->set_precision(precision);
+  model->pose->set_precision(precision);
   return [model]() -> std::unique_ptr<DepthStreamPredictor> { return std::make_unique<CheckpointPredictor>(model); };
 }
 

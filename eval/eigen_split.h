@@ -38,6 +38,7 @@
 #include <vector>
 
 #include "eval/depth_metrics.h"
+#include "model/precision.h"
 
 namespace rdvo::eval {
 
@@ -139,7 +140,8 @@ GroundScaleError GroundPlaneScaleError(const EigenWindowResult& w);
 
 // Loads a checkpoint (model/checkpoint.h) once; each predictor made streams it through
 // eval::StreamingInference (both nets, LSTM states carried; depth = 1 / inverse depth at the network size).
-DepthPredictorFactory CheckpointPredictorFactory(const std::string& checkpoint);
+DepthPredictorFactory CheckpointPredictorFactory(const std::string& checkpoint,
+                                                 model::Precision precision = model::Precision::kFp32);
 // config.json's "train"."mode" ("supervised" | "unsupervised") of a checkpoint, "" when not recorded.
 std::string CheckpointTrainMode(const std::string& checkpoint);
 

@@ -332,6 +332,8 @@ InferSummary RunInference(const InferOptions& options) {
   model::LoadedModel loaded = model::LoadModel(options.checkpoint);
   loaded.depth->eval();
   loaded.pose->eval();
+  loaded.depth->set_precision(options.precision);
+  loaded.pose->set_precision(options.precision);
   const model::ModelConfig cfg = loaded.config;
   auto source = OpenFrameSource(options.input, options.shard_drive);
   std::optional<Eigen::Matrix3d> K_src = source->K();
@@ -456,6 +458,8 @@ InferSummary RunInference(const InferOptions& options) {
   info["frames"] = summary.frames;
   info["reset_every"] = options.reset_every;
   info["context"] = options.context;
+  info["precision"] = model::ToString(options.precision);
+  info["bf16_isa"] = model::ToString(model::DetectBf16Isa());
   info["pose_refinement"] = cfg.pose_refine() && K_src.has_value();
   info["timestamps_from_source"] = all_timestamps;
   info["frames_per_second"] = summary.frames_per_second;

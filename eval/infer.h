@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "model/checkpoint.h"
+#include "model/precision.h"
 #include "model/sequence.h"
 
 namespace rdvo::eval {
@@ -113,6 +114,7 @@ struct InferOptions {
   double camera_height = 0;
   int scale_window = 10;   // frames of the causal median of the per-frame scales
   double ground_min_inlier_ratio = 0.3;  // a plane fit counts when it holds this share of the region's points
+  model::Precision precision = model::Precision::kFp32;  // the nets' (model/precision.h); in infer.json
 
   void Check() const;
 };

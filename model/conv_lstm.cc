@@ -1,5 +1,7 @@
 #include "model/conv_lstm.h"
 
+#include "model/precision.h"
+
 // Note on conv_lstm.h's "zero state is materialised so that no state and explicit zero state are
 // bit-identical": since the first-frame shortcut below, "no state" skips the h half of the gate
 // convolution (which only multiplies zeros) and equals the explicit zero state up to float rounding
@@ -70,9 +72,10 @@ std::pair<torch::Tensor, ConvLSTMState> ConvLSTMCellImpl::forward(const torch::T
   // (in + hid) / in times fewer multiply-adds forward and backward, and no cat/zeros. The weight's h
   // slice gets an exactly zero gradient either way.
   const torch::Tensor& w = conv_->weight;
-  const torch::Tensor gates =
+  // ToFloat32: under bf16 autocast the convolution's output is bfloat16; the gates, c and h are float32.
+  const torch::Tensor gates = ToFloat32(
       zero_state ? torch::conv2d(x, w.narrow(1, 0, in), conv_->bias, /*stride=*/1, /*padding=*/options_.kernel() / 2)
-                 : conv_->forward(torch::cat({x, state->h}, 1));
+                 : conv_->forward(torch::cat({x, state->h}, 1)));
   // Gates [i, f, o, g]: one sigmoid over the three contiguous sigmoid gates, one tanh.
   const torch::Tensor sig = torch::sigmoid(gates.narrow(1, 0, 3 * hid));
   const torch::Tensor g = torch::tanh(gates.narrow(1, 3 * hid, hid));

@@ -65,6 +65,7 @@ std::pair<torch::Tensor, DepthState> DepthNetImpl::forward(const torch::Tensor& 
   TORCH_CHECK(frame.dim() == 4 && frame.size(1) == 3, "DepthNet: expected frame [B,3,H,W], got ", frame.sizes());
   TORCH_CHECK(state.empty() || static_cast<int>(state.levels.size()) == kLevels, "DepthNet: state has ",
               state.levels.size(), " levels, expected ", kLevels);
+  const AutocastGuard autocast(precision_);
   DepthState next;
   next.levels.reserve(kLevels);
   std::vector<torch::Tensor> skips;
@@ -85,7 +86,11 @@ std::pair<torch::Tensor, DepthState> DepthNetImpl::forward(const torch::Tensor& 
   }
   torch::Tensor up = CropOrPad(out_up_->forward(x), frame.size(2), frame.size(3));
   if (out_dec_) up = out_dec_->forward(up);
-  torch::Tensor inv_depth = torch::sigmoid(out_conv_->forward(up));
+  torch::Tensor inv_depth;
+  {
+    const AutocastGuard fp32_head(Precision::kFp32);  // the 1-channel output conv and sigmoid in float32
+    inv_depth = torch::sigmoid(out_conv_->forward(ToFloat32(up)));
+  }
   inv_depth = torch::add(inv_depth * config_.inv_depth_scale, config_.inv_depth_min);
   return {inv_depth, std::move(next)};
 }

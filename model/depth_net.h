@@ -25,6 +25,7 @@
 #include "model/config.h"
 #include "model/conv_lstm.h"
 #include "model/layers.h"
+#include "model/precision.h"
 
 namespace rdvo::model {
 
@@ -42,10 +43,14 @@ class DepthNetImpl : public torch::nn::Module {
   // frame [B,3,H,W] in [0,1] -> (inv_depth [B,1,H,W] in (b, a+b), next state).
   std::pair<torch::Tensor, DepthState> forward(const torch::Tensor& frame, const DepthState& state = {});
   const ModelConfig& config() const { return config_; }
+  // Run-time precision of forward (model/precision.h); fp32 by default, not saved in checkpoints.
+  void set_precision(Precision p) { precision_ = p; }
+  Precision precision() const { return precision_; }
   static constexpr int kLevels = 7;
 
  private:
   ModelConfig config_;
+  Precision precision_ = Precision::kFp32;
   std::vector<ConvNormAct> enc_;
   std::vector<ConvLSTMCell> enc_lstm_;
   std::vector<ConvNormAct> dec_up_;

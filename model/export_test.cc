@@ -132,6 +132,58 @@ TEST_F(ExportTest, PythonReferenceNetsReproduceOutputs) {
   }
 }
 
+// --precision bf16 against an independent implementation of the same casts: bench/model_ref.py with
+// torch.cpu.amp.autocast(bfloat16) around each net call (norms, ConvLSTM gates and output heads in float32).
+// Both sides round the same convolution inputs to bfloat16, so they agree with each other far better
+// than either agrees with float32; a bf16 path that left out a cast, or added one, would not.
+TEST_F(ExportTest, Bf16MatchesPythonAutocast) {
+  REQUIRE_PYTHON_TORCH();
+  rdvo::testing::TempDir tmp("rdvo-export-bf16");
+  ModelConfig c = ModelConfig::Preset("small");
+  c.height = 64;
+  c.width = 208;
+  DepthNet depth(c);
+  PoseNet pose(c);
+  depth->eval();
+  pose->eval();
+  const std::string weights = (tmp / "weights.pt").string(), config = (tmp / "config.json").string();
+  const std::string input = (tmp / "input.pt").string(), output = (tmp / "output.pt").string();
+  ExportForPython(weights, depth, pose);
+  std::ofstream(config) << c.ToJson().dump();
+  const auto images = torch::rand({1, 3, 3, c.height, c.width});
+  {
+    c10::Dict<std::string, torch::Tensor> in;
+    in.insert("images", images);
+    const auto bytes = torch::pickle_save(c10::IValue(in));
+    std::ofstream(input, std::ios::binary).write(bytes.data(), bytes.size());
+  }
+  const std::string cmd = std::string(kPython) + " " + (rdvo::testing::SourceDir() / "bench" / "model_ref.py").string() +
+                          " --config-json " + config + " --check-weights " + weights + " --check-input " + input +
+                          " --check-output " + output + " --precision bf16";
+  const auto r = rdvo::testing::RunCommand(cmd);
+  ASSERT_EQ(r.exit_code, 0) << cmd << "\n" << r.output;
+  const auto py = ReadExported(output);
+  torch::NoGradGuard no_grad;
+  const SequenceOutput fp32 = RunSequence(depth, pose, images);
+  depth->set_precision(Precision::kBf16);
+  pose->set_precision(Precision::kBf16);
+  const SequenceOutput bf16 = RunSequence(depth, pose, images);
+  auto mean_abs = [](const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().mean().item<double>(); };
+  const double vs_python = mean_abs(py.at("inv_depth"), bf16.inv_depth);
+  const double vs_fp32 = mean_abs(fp32.inv_depth, bf16.inv_depth);
+  const double python_vs_fp32 = mean_abs(py.at("inv_depth"), fp32.inv_depth);
+  const double pose_vs_python = (py.at("pose_vec") - bf16.pose_vec).abs().max().item<double>();
+  const double pose_scale = fp32.pose_vec.abs().max().item<double>();
+  std::printf("bf16 inv_depth mean |diff|: rdvo vs Python autocast %.3g, rdvo vs fp32 %.3g, Python vs fp32 %.3g; "
+              "pose_vec max |diff| vs Python %.3g (max |pose_vec| %.3g)\n",
+              vs_python, vs_fp32, python_vs_fp32, pose_vs_python, pose_scale);
+  EXPECT_GT(vs_fp32, 1e-4);  // bf16 ran
+  EXPECT_GT(python_vs_fp32, 1e-4);
+  // A rounding that flips one bf16 ulp somewhere propagates, so two bf16 implementations differ by a
+  // fraction of what separates either from fp32; a missing or extra cast makes that fraction ~1.
+  EXPECT_LT(vs_python, 0.5 * vs_fp32);
+  EXPECT_LT(pose_vs_python, 0.02 * pose_scale);  // the pose head averages the rounding out
+}
 
 // `rdvo export` of a checkpoint: the printed summary, then Python reads the file, reproduces the loaded
 // checkpoint's outputs with bench/model_ref.py's nets and writes the dict back bit-identically.

@@ -1,6 +1,7 @@
 #include "model/layers.h"
 
 #include "model/deconv.h"
+#include "model/precision.h"
 
 #include <torch/nn/init.h>
 
@@ -169,6 +170,8 @@ torch::Tensor ConvNormActImpl::forward(const torch::Tensor& x) {
   } else {
     y = DeconvForward(x);
   }
+  // Norms in float32: under bf16 autocast the convolution's output is bfloat16 (model/precision.h).
+  if (bn_ || bn_no_scale_ || gn_) y = ToFloat32(y);
   if (bn_) y = bn_->forward(y);
   if (bn_no_scale_) y = bn_no_scale_->forward(y);
   if (gn_) y = gn_->forward(y);

@@ -38,6 +38,7 @@ std::pair<torch::Tensor, PoseState> PoseNetImpl::forward(const torch::Tensor& fr
               "PoseNet: expected inv_depth [B,1,H,W] matching frame ", frame.sizes(), ", got ", inv_depth.sizes());
   TORCH_CHECK(state.empty() || static_cast<int>(state.levels.size()) == kLevels, "PoseNet: state has ",
               state.levels.size(), " levels, expected ", kLevels);
+  const AutocastGuard autocast(precision_);
   PoseState next;
   next.levels.reserve(kLevels);
   torch::Tensor x = torch::cat({frame, inv_depth}, 1);
@@ -48,7 +49,11 @@ std::pair<torch::Tensor, PoseState> PoseNetImpl::forward(const torch::Tensor& fr
     next.levels.push_back(std::move(s));
     x = h;
   }
-  const torch::Tensor raw = out_conv_->forward(x).mean({2, 3});
+  torch::Tensor raw;
+  {
+    const AutocastGuard fp32_head(Precision::kFp32);  // the 6-channel output conv and its mean in float32
+    raw = out_conv_->forward(ToFloat32(x)).mean({2, 3});
+  }
   // [t, r]: translations and rotations have their own output scales (equal in the released code).
   torch::Tensor pose_vec = torch::cat(
       {raw.narrow(1, 0, 3) * config_.pose_translation_scale, raw.narrow(1, 3, 3) * config_.pose_scale}, 1);

@@ -23,6 +23,7 @@
 #include "model/config.h"
 #include "model/conv_lstm.h"
 #include "model/layers.h"
+#include "model/precision.h"
 
 namespace rdvo::model {
 
@@ -41,10 +42,14 @@ class PoseNetImpl : public torch::nn::Module {
   std::pair<torch::Tensor, PoseState> forward(const torch::Tensor& frame, const torch::Tensor& inv_depth,
                                               const PoseState& state = {});
   const ModelConfig& config() const { return config_; }
+  // Run-time precision of forward (model/precision.h); fp32 by default, not saved in checkpoints.
+  void set_precision(Precision p) { precision_ = p; }
+  Precision precision() const { return precision_; }
   static constexpr int kLevels = 7;
 
  private:
   ModelConfig config_;
+  Precision precision_ = Precision::kFp32;
   std::vector<ConvNormAct> enc_;
   std::vector<ConvLSTMCell> enc_lstm_;
   torch::nn::Conv2d out_conv_{nullptr};

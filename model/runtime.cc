@@ -1,7 +1,11 @@
 #include "model/runtime.h"
 
+#include <ATen/ATen.h>
+
 #include <cstdlib>
 #include <cstring>
+
+#include "model/precision.h"
 
 #if defined(__GLIBC__)
 #include <malloc.h>
@@ -22,6 +26,30 @@ bool ConfigureAllocator() {
 #else
   return false;
 #endif
+}
+
+namespace {
+std::string& Report() {
+  static std::string report;
+  return report;
+}
+}  // namespace
+
+std::string CpuCapabilityReport() { return Report(); }
+
+std::string ConfigureCpuCapability(bool bf16) {
+  const char* env = std::getenv("ATEN_CPU_CAPABILITY");
+  const std::string given = env == nullptr ? "" : env;
+  const bool set = bf16 && given.empty() && DetectBf16Isa() != Bf16Isa::kNone;
+  if (set) setenv("ATEN_CPU_CAPABILITY", "avx512", 1);
+  // ATen reads the variable at its first dispatched kernel and keeps the result (DispatchStub.cpp; the
+  // function itself is not exported by Debian's libtorch): one tiny kernel makes it read it now.
+  at::zeros({1}).add_(1);
+  if (set) unsetenv("ATEN_CPU_CAPABILITY");
+  if (set) Report() = "avx512 (set by rdvo)";
+  else if (!given.empty()) Report() = given + " (ATEN_CPU_CAPABILITY)";
+  else Report() = "ATen's default (avx2 where the CPU has it)";
+  return Report();
 }
 
 }  // namespace rdvo::model

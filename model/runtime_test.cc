@@ -4,6 +4,8 @@
 // reused by the next block of that size. RDVO_MALLOC=default leaves the default alone.
 #include "model/runtime.h"
 
+#include "model/precision.h"
+
 #include <gtest/gtest.h>
 
 #include <cstdlib>
@@ -78,4 +80,19 @@ TEST(Runtime, NotGlibc) { EXPECT_FALSE(ConfigureAllocator()); }
 #endif
 
 }  // namespace
+TEST(Runtime, CpuCapabilityIsSetForBf16OnlyAndTheEnvironmentIsRestored) {
+  unsetenv("ATEN_CPU_CAPABILITY");
+  const std::string fp32 = ConfigureCpuCapability(false);
+  EXPECT_EQ(fp32, "ATen's default (avx2 where the CPU has it)");
+  EXPECT_EQ(std::getenv("ATEN_CPU_CAPABILITY"), nullptr);
+  const std::string bf16 = ConfigureCpuCapability(true);
+  EXPECT_EQ(bf16, DetectBf16Isa() == Bf16Isa::kNone ? fp32 : std::string("avx512 (set by rdvo)"));
+  EXPECT_EQ(std::getenv("ATEN_CPU_CAPABILITY"), nullptr) << "children must see the user's environment";
+  EXPECT_EQ(CpuCapabilityReport(), bf16);
+  setenv("ATEN_CPU_CAPABILITY", "avx2", 1);  // the user's choice wins and stays
+  EXPECT_EQ(ConfigureCpuCapability(true), "avx2 (ATEN_CPU_CAPABILITY)");
+  EXPECT_STREQ(std::getenv("ATEN_CPU_CAPABILITY"), "avx2");
+  unsetenv("ATEN_CPU_CAPABILITY");
+}
+
 }  // namespace rdvo::model

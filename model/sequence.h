@@ -13,6 +13,7 @@
 
 #include "model/depth_net.h"
 #include "model/pose_net.h"
+#include "model/precision.h"
 
 namespace rdvo::model {
 
@@ -38,7 +39,9 @@ struct ForwardBackwardOutput {
 // with ModelConfig::bn_separate_passes as two passes of B (images first, then the reversed sequence).
 ForwardBackwardOutput RunForwardBackward(DepthNet& depth, PoseNet& pose, const torch::Tensor& images);
 
-// Streaming inference: keeps both nets' states across calls.
+// Streaming inference: keeps both nets' states across calls. Under --precision bf16 the runner keeps
+// the nets' bf16 weight casts for its lifetime (model::CastCacheScope): do not change the weights while a
+// runner lives (RunSequence makes one per call, so a training step's optimiser update is outside it).
 class SequenceRunner {
  public:
   SequenceRunner(DepthNet depth, PoseNet pose) : depth_(std::move(depth)), pose_(std::move(pose)) {}
@@ -57,6 +60,7 @@ class SequenceRunner {
   const PoseState& pose_state() const { return pose_state_; }
 
  private:
+  CastCacheScope cast_cache_;
   DepthNet depth_;
   PoseNet pose_;
   DepthState depth_state_;
@@ -81,6 +85,7 @@ class ContextRunner {
   int64_t history() const { return window_frames_.empty() ? 0 : window_frames_.front(); }
 
  private:
+  CastCacheScope cast_cache_;  // as SequenceRunner's
   DepthNet depth_;
   PoseNet pose_;
   int64_t context_;

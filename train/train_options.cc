@@ -185,7 +185,8 @@ json TrainOptions::ToJson() const {
           {"ckpt_every", ckpt_every}, {"ckpt_minutes", ckpt_minutes},
           {"keep_checkpoints", keep_checkpoints}, {"log_every", log_every},   {"val_every", val_every},
           {"tensorboard", tensorboard}, {"tb_image_every", tb_image_every},
-          {"seed", seed},           {"shuffle", shuffle},         {"augment", AugmentOptionsToJson(augment)}};
+          {"seed", seed},           {"shuffle", shuffle},         {"augment", AugmentOptionsToJson(augment)},
+          {"precision", model::ToString(precision)}};
 }
 
 TrainOptions TrainOptions::FromJson(const json& j) {
@@ -219,6 +220,7 @@ TrainOptions TrainOptions::FromJson(const json& j) {
   o.seed = j.at("seed").get<uint64_t>();
   o.shuffle = j.at("shuffle").get<bool>();
   o.augment = AugmentOptionsFromJson(j.value("augment", json::object()));  // absent: no augmentation
+  o.precision = model::ParsePrecision(j.value("precision", std::string("fp32")));  // added with issue 16
   o.Check();
   return o;
 }

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "model/config.h"
+#include "model/precision.h"
 #include "pipeline/augment.h"
 #include "train/losses.h"
 
@@ -83,6 +84,10 @@ struct TrainOptions {
   // function of (seed, epoch, window index). JSON key "augment"; absent (older checkpoints) = none.
   // Presets: `official` scale-and-crop in [1, 1.25) (the released code); `paper`, `rdvo` none.
   pipeline::AugmentOptions augment;
+  // Precision of the nets' forward and backward (model/precision.h): bf16 = CPU autocast for the
+  // convolutions, fp32 master weights, Adam state, norms, LSTM gates, losses and geometry. JSON key
+  // "precision"; absent (older checkpoints) = fp32. A resume may change it (`rdvo train --precision`).
+  model::Precision precision = model::Precision::kFp32;
 
   void Check() const;
   nlohmann::json ToJson() const;

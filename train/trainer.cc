@@ -312,6 +312,8 @@ Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::sha
   }
   depth_->train();
   pose_->train();
+  depth_->set_precision(options_.precision);
+  pose_->set_precision(options_.precision);
   comm_.BroadcastModule(*depth_);
   comm_.BroadcastModule(*pose_);
 
@@ -615,7 +617,9 @@ void Trainer::Log(const StepLog& log, double frames_per_s) {
                {"frames_per_s", frames_per_s},
                {"world", comm_.world()},
                {"global_batch", global_batch_.size()},
-               {"multi_view", log.epoch >= options_.consecutive_epochs}};
+               {"multi_view", log.epoch >= options_.consecutive_epochs},
+               {"precision", model::ToString(options_.precision)},
+               {"bf16_isa", model::ToString(model::DetectBf16Isa())}};
   if (global_batch_.accumulate > 1) line["accumulate"] = global_batch_.accumulate;
   for (const auto& [k, v] : log.terms) line["loss"][k] = v;
   if (!log.windows.empty()) line["windows"] = log.windows;

@@ -57,8 +57,12 @@ struct DistributedGradient {
 // With augmentation, window k is AugmentWindow(raw[k], augment, seed 5, epoch 0, index k) on whichever
 // rank computes it: each rank augments its own window for the distributed gradient (after seeding the
 // global generator differently per rank), every rank augments both for the reference.
+// With model::Precision::kBf16 the convolutions of both sides run in bfloat16: oneDNN's bf16 kernels may
+// block a batch of 1 and of 2 differently, so the two gradients agree to bf16's accuracy (tolerance 1e-2
+// relative) rather than float32's (1e-5).
 void CheckGradientOf2RanksEquals1RankWith2Windows(const pipeline::AugmentOptions& augment,
-                                                 DistributedGradient* out = nullptr) {
+                                                 DistributedGradient* out = nullptr,
+                                                 model::Precision precision = model::Precision::kFp32) {
   Communicator comm;
   ASSERT_EQ(comm.world(), 2);
   ASSERT_EQ(Tiny().norm, model::NormType::kGroup);
@@ -72,6 +76,8 @@ void CheckGradientOf2RanksEquals1RankWith2Windows(const pipeline::AugmentOptions
   torch::manual_seed(3);
   model::DepthNet depth(Tiny());
   model::PoseNet pose(Tiny());
+  depth->set_precision(precision);
+  pose->set_precision(precision);
   comm.BroadcastModule(*depth);
   comm.BroadcastModule(*pose);
   auto loss = TrainingLoss(depth, pose, MakeBatch({mine}), lo, Tiny().rotation);
@@ -89,6 +95,8 @@ void CheckGradientOf2RanksEquals1RankWith2Windows(const pipeline::AugmentOptions
   torch::manual_seed(3);
   model::DepthNet depth1(Tiny());
   model::PoseNet pose1(Tiny());
+  depth1->set_precision(precision);
+  pose1->set_precision(precision);
   auto loss1 = TrainingLoss(depth1, pose1, MakeBatch(windows), lo, Tiny().rotation);
   loss1.total.backward();
   std::vector<torch::Tensor> ref;
@@ -98,10 +106,13 @@ void CheckGradientOf2RanksEquals1RankWith2Windows(const pipeline::AugmentOptions
   const auto g_ref = torch::cat(ref).to(torch::kDouble);
   ASSERT_EQ(g_ref.numel(), g_dist.numel());
   const double rel = (g_dist - g_ref).norm().item<double>() / g_ref.norm().item<double>();
-  if (comm.is_root()) std::printf("relative gradient difference (2 ranks x 1 vs 1 rank x 2 windows): %.3g\n", rel);
-  EXPECT_LT(rel, 1e-5) << "relative gradient difference " << rel;
+  const double tolerance = precision == model::Precision::kBf16 ? 1e-2 : 1e-5;
+  if (comm.is_root())
+    std::printf("relative gradient difference (2 ranks x 1 vs 1 rank x 2 windows, %s): %.3g\n",
+                model::ToString(precision).c_str(), rel);
+  EXPECT_LT(rel, tolerance) << "relative gradient difference " << rel;
   EXPECT_GT(g_ref.norm().item<double>(), 0.0);
-  EXPECT_NEAR(r.scalars[0], loss1.total.item<double>(), 1e-5 * std::abs(loss1.total.item<double>()));
+  EXPECT_NEAR(r.scalars[0], loss1.total.item<double>(), tolerance * std::abs(loss1.total.item<double>()));
   if (out != nullptr) *out = {g_dist, r.allreduce_seconds};
 }
 
@@ -149,6 +160,12 @@ TEST(TrainerMpi, GradientOf2RanksEquals1RankWith2Windows) {
                 static_cast<long long>(g.flat.numel()), g.allreduce_seconds * 1e3);
   RecordProperty("gradient_allreduce_us", static_cast<int>(g.allreduce_seconds * 1e6));
   CompareWithOtherTransportRun(comm, g.flat);
+}
+
+TEST(TrainerMpi, GradientOf2RanksEquals1RankWith2WindowsInBf16) {
+  DistributedGradient g;
+  CheckGradientOf2RanksEquals1RankWith2Windows({}, &g, model::Precision::kBf16);
+  ASSERT_TRUE(g.flat.defined());
 }
 
 TEST(TrainerMpi, GradientOf2RanksEquals1RankWith2WindowsWithAugmentation) {

@@ -149,6 +149,44 @@ TEST_F(TrainerTest, CheckpointHoldsEverythingAndResumeIsBitIdentical) {
       << "max diff " << (resumed.FlatState() - straight.FlatState()).abs().max().item<double>();
 }
 
+// --precision bf16 resumes bit-identically too (autocast's casts are deterministic), logs its precision
+// and the CPU's bf16 ISA, and does train in bf16: the weights differ from an fp32 run's.
+TEST_F(TrainerTest, Bf16ResumesBitIdenticallyAndLogsItsPrecision) {
+  const auto data = Data(3);
+  rdvo::testing::TempDir a("rdvo-train-bf16-a"), b("rdvo-train-bf16-b"), c("rdvo-train-fp32");
+  Communicator comm;
+  TrainOptions o = Options(3);
+  o.precision = model::Precision::kBf16;
+  Trainer straight(o, Tiny(), data, nullptr, comm, a.path().string());
+  straight.Run();
+  Trainer fp32(Options(3), Tiny(), data, nullptr, comm, c.path().string());
+  fp32.Run();
+  const double gap = (straight.FlatState() - fp32.FlatState()).abs().max().item<double>();
+  EXPECT_GT(gap, 0.0) << "bf16 trained the same weights as fp32: autocast did not run";
+  {
+    TrainOptions o2 = o;
+    o2.max_steps = 1;
+    Trainer first(o2, Tiny(), data, nullptr, comm, b.path().string());
+    first.Run();
+  }
+  const auto config = nlohmann::json::parse(std::ifstream(b.path() / "ckpt-00000001" / "config.json"));
+  EXPECT_EQ(config.at("train").at("precision").get<std::string>(), "bf16");
+  Trainer resumed(o, Tiny(), data, nullptr, comm, b.path().string(), b.path().string());
+  resumed.Run();
+  EXPECT_TRUE(torch::equal(resumed.FlatState(), straight.FlatState()))
+      << "max diff " << (resumed.FlatState() - straight.FlatState()).abs().max().item<double>();
+  std::ifstream metrics(a.path() / "metrics.jsonl");
+  int steps = 0;
+  for (std::string line; std::getline(metrics, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (j.contains("event")) continue;
+    ++steps;
+    EXPECT_EQ(j.value("precision", ""), "bf16") << line;
+    EXPECT_EQ(j.value("bf16_isa", ""), model::ToString(model::DetectBf16Isa())) << line;
+  }
+  EXPECT_EQ(steps, 3);
+}
+
 // The `official` preset's options (released reductions, soft and occlusion masks, the self-warp on the
 // pose net's own frame-0 output, supervised) resume bit-identically too, and log the released entries.
 // TensorBoard events, with a depth preview every step (the depth net in eval mode on rank 0's first
