@@ -30,6 +30,33 @@ bool PythonTorchAvailable() {
 #define REQUIRE_PYTHON_TORCH() \
   RDVO_REQUIRE_PREREQUISITE(PythonTorchAvailable(), "/usr/bin/python3 with python3-torch (the Python export round trip)")
 
+// bench/model_ref.py's nets (check mode, eval, no grad) on `images` from rdvo's export of (depth, pose):
+// writes the weights, config and input under dir/tag_*, runs Python with `extra_flags`, and returns the
+// saved {"inv_depth", "pose_vec"} (an empty dict, with a test failure, when Python failed).
+c10::Dict<std::string, torch::Tensor> RunModelRef(const std::filesystem::path& dir, const std::string& tag,
+                                                  const ModelConfig& c, DepthNet& depth, PoseNet& pose,
+                                                  const torch::Tensor& images, const std::string& extra_flags = "") {
+  const std::string weights = (dir / (tag + "_weights.pt")).string();
+  const std::string config = (dir / (tag + "_config.json")).string();
+  const std::string input = (dir / (tag + "_input.pt")).string();
+  const std::string output = (dir / (tag + "_output.pt")).string();
+  ExportForPython(weights, depth, pose);
+  std::ofstream(config) << c.ToJson().dump();
+  {
+    c10::Dict<std::string, torch::Tensor> in;
+    in.insert("images", images);
+    const auto bytes = torch::pickle_save(c10::IValue(in));
+    std::ofstream(input, std::ios::binary).write(bytes.data(), bytes.size());
+  }
+  const std::string cmd = std::string(kPython) + " " + (rdvo::testing::SourceDir() / "bench" / "model_ref.py").string() +
+                          " --config-json " + config + " --check-weights " + weights + " --check-input " + input +
+                          " --check-output " + output + " " + extra_flags;
+  const auto r = rdvo::testing::RunCommand(cmd);
+  EXPECT_EQ(r.exit_code, 0) << cmd << "\n" << r.output;
+  if (r.exit_code != 0) return c10::Dict<std::string, torch::Tensor>();
+  return ReadExported(output);
+}
+
 class ExportTest : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -105,24 +132,9 @@ TEST_F(ExportTest, PythonReferenceNetsReproduceOutputs) {
     depth->eval();
     pose->eval();
     const std::string tag = preset + "_" + std::to_string(h);
-    const std::string weights = (tmp / (tag + "_weights.pt")).string();
-    const std::string config = (tmp / (tag + "_config.json")).string();
-    const std::string input = (tmp / (tag + "_input.pt")).string();
-    const std::string output = (tmp / (tag + "_output.pt")).string();
-    ExportForPython(weights, depth, pose);
-    std::ofstream(config) << c.ToJson().dump();
     const auto images = torch::rand({1, 3, 3, c.height, c.width});
-    {
-      c10::Dict<std::string, torch::Tensor> in;
-      in.insert("images", images);
-      const auto bytes = torch::pickle_save(c10::IValue(in));
-      std::ofstream(input, std::ios::binary).write(bytes.data(), bytes.size());
-    }
-    const std::string cmd = std::string(kPython) + " " + (rdvo::testing::SourceDir() / "bench" / "model_ref.py").string() + " --config-json " + config +
-                            " --check-weights " + weights + " --check-input " + input + " --check-output " + output;
-    const auto r = rdvo::testing::RunCommand(cmd);
-    ASSERT_EQ(r.exit_code, 0) << cmd << "\n" << r.output;
-    const auto py = ReadExported(output);
+    const auto py = RunModelRef(tmp.path(), tag, c, depth, pose, images);
+    ASSERT_TRUE(py.contains("inv_depth")) << tag;
     torch::NoGradGuard no_grad;
     const SequenceOutput out = RunSequence(depth, pose, images);
     EXPECT_EQ(py.at("inv_depth").sizes(), out.inv_depth.sizes());
@@ -133,7 +145,8 @@ TEST_F(ExportTest, PythonReferenceNetsReproduceOutputs) {
 }
 
 // --precision bf16 against an independent implementation of the same casts: bench/model_ref.py with
-// torch.cpu.amp.autocast(bfloat16) around each net call (norms, ConvLSTM gates and output heads in float32).
+// torch.cpu.amp.autocast(bfloat16) around each net call and each sequence (norms, ConvLSTM gates and output
+// heads in float32).
 // Both sides round the same convolution inputs to bfloat16, so they agree with each other far better
 // than either agrees with float32; a bf16 path that left out a cast, or added one, would not.
 TEST_F(ExportTest, Bf16MatchesPythonAutocast) {
@@ -146,23 +159,9 @@ TEST_F(ExportTest, Bf16MatchesPythonAutocast) {
   PoseNet pose(c);
   depth->eval();
   pose->eval();
-  const std::string weights = (tmp / "weights.pt").string(), config = (tmp / "config.json").string();
-  const std::string input = (tmp / "input.pt").string(), output = (tmp / "output.pt").string();
-  ExportForPython(weights, depth, pose);
-  std::ofstream(config) << c.ToJson().dump();
   const auto images = torch::rand({1, 3, 3, c.height, c.width});
-  {
-    c10::Dict<std::string, torch::Tensor> in;
-    in.insert("images", images);
-    const auto bytes = torch::pickle_save(c10::IValue(in));
-    std::ofstream(input, std::ios::binary).write(bytes.data(), bytes.size());
-  }
-  const std::string cmd = std::string(kPython) + " " + (rdvo::testing::SourceDir() / "bench" / "model_ref.py").string() +
-                          " --config-json " + config + " --check-weights " + weights + " --check-input " + input +
-                          " --check-output " + output + " --precision bf16";
-  const auto r = rdvo::testing::RunCommand(cmd);
-  ASSERT_EQ(r.exit_code, 0) << cmd << "\n" << r.output;
-  const auto py = ReadExported(output);
+  const auto py = RunModelRef(tmp.path(), "bf16", c, depth, pose, images, "--precision bf16");
+  ASSERT_TRUE(py.contains("inv_depth"));
   torch::NoGradGuard no_grad;
   const SequenceOutput fp32 = RunSequence(depth, pose, images);
   depth->set_precision(Precision::kBf16);
