@@ -357,8 +357,7 @@ TrainTiming TimeTrainStep(const model::ModelConfig& c, const train::TrainOptions
   model::PoseNet pose(c);
   depth->train();
   pose->train();
-  depth->set_precision(precision);
-  pose->set_precision(precision);
+  model::SetPrecision(depth, pose, precision);
   if (!export_path.empty()) model::ExportForPython(export_path, depth, pose);
   std::vector<torch::Tensor> params = depth->parameters();
   for (const auto& p : pose->parameters()) params.push_back(p);
@@ -573,8 +572,7 @@ int BenchInfer(int argc, char** argv) {
       model::PoseNet pose(c);
       depth->eval();
       pose->eval();
-      depth->set_precision(precision);
-      pose->set_precision(precision);
+      model::SetPrecision(depth, pose, precision);
       const torch::Tensor video = torch::rand({frames + FLAGS_warmup, 1, 3, c.height, c.width});
       double ms = 0;
       std::vector<double> per_frame;

@@ -167,8 +167,7 @@ TEST_F(EvalCli, InferInBf16IsTheLibrarysBf16) {
                                      Q(ckpt) + " --input " + Q(images) + " --out " + Q(out));
   ASSERT_EQ(r.exit_code, 0) << r.output;
   model::LoadedModel m = model::LoadModel(ckpt.string());
-  m.depth->set_precision(model::Precision::kBf16);
-  m.pose->set_precision(model::Precision::kBf16);
+  model::SetPrecision(m.depth, m.pose, model::Precision::kBf16);
   StreamingInference bf16(m.depth, m.pose, m.config);
   model::LoadedModel m32 = model::LoadModel(ckpt.string());
   StreamingInference fp32(m32.depth, m32.pose, m32.config);

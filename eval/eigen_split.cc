@@ -391,8 +391,7 @@ DepthPredictorFactory CheckpointPredictorFactory(const std::string& checkpoint, 
   auto model = std::make_shared<model::LoadedModel>(model::LoadModel(checkpoint));
   model->depth->eval();
   model->pose->eval();
-  model->depth->set_precision(precision);
-  model->pose->set_precision(precision);
+  model::SetPrecision(model->depth, model->pose, precision);
   return [model]() -> std::unique_ptr<DepthStreamPredictor> { return std::make_unique<CheckpointPredictor>(model); };
 }
 

@@ -332,8 +332,7 @@ InferSummary RunInference(const InferOptions& options) {
   model::LoadedModel loaded = model::LoadModel(options.checkpoint);
   loaded.depth->eval();
   loaded.pose->eval();
-  loaded.depth->set_precision(options.precision);
-  loaded.pose->set_precision(options.precision);
+  model::SetPrecision(loaded.depth, loaded.pose, options.precision);
   const model::ModelConfig cfg = loaded.config;
   auto source = OpenFrameSource(options.input, options.shard_drive);
   std::optional<Eigen::Matrix3d> K_src = source->K();

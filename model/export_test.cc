@@ -164,8 +164,7 @@ TEST_F(ExportTest, Bf16MatchesPythonAutocast) {
   ASSERT_TRUE(py.contains("inv_depth"));
   torch::NoGradGuard no_grad;
   const SequenceOutput fp32 = RunSequence(depth, pose, images);
-  depth->set_precision(Precision::kBf16);
-  pose->set_precision(Precision::kBf16);
+  SetPrecision(depth, pose, Precision::kBf16);
   const SequenceOutput bf16 = RunSequence(depth, pose, images);
   auto mean_abs = [](const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().mean().item<double>(); };
   const double vs_python = mean_abs(py.at("inv_depth"), bf16.inv_depth);

@@ -62,20 +62,18 @@ std::string CheckPrecision(Precision p, Bf16Isa isa) {
 }
 
 AutocastGuard::AutocastGuard(Precision p)
-    : prev_enabled_(at::autocast::is_cpu_enabled()), prev_dtype_(at::autocast::get_autocast_cpu_dtype()),
-      nested_(p == Precision::kBf16) {
+    : prev_enabled_(at::autocast::is_cpu_enabled()), prev_dtype_(at::autocast::get_autocast_cpu_dtype()) {
   at::autocast::set_cpu_enabled(p == Precision::kBf16);
   if (p == Precision::kBf16) {
     at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
-    at::autocast::increment_nesting();
+    cast_cache_.emplace();
   }
 }
 
 AutocastGuard::~AutocastGuard() {
-  if (nested_ && at::autocast::decrement_nesting() == 0) at::autocast::clear_cache();
   at::autocast::set_cpu_enabled(prev_enabled_);
   at::autocast::set_autocast_cpu_dtype(prev_dtype_);
-}
+}  // cast_cache_ ends after this: the outermost region clears the cache
 
 CastCacheScope::CastCacheScope() { at::autocast::increment_nesting(); }
 

@@ -11,12 +11,14 @@
 //       outside the nets and therefore outside autocast. The gradients reach the float32 parameters
 //       through autocast's recorded casts, so the optimiser and the allreduce are unchanged.
 //
-// The precision is a run-time setting of a DepthNet/PoseNet instance (SetPrecision), not part of
+// The precision is a run-time setting of a DepthNet/PoseNet instance (model::SetPrecision in
+// model/sequence.h), not part of
 // ModelConfig: a checkpoint trained in one precision runs in the other.
 #pragma once
 
 #include <torch/types.h>
 
+#include <optional>
 #include <string>
 
 namespace rdvo::model {
@@ -44,22 +46,6 @@ Bf16Isa DetectBf16Isa();
 // consequence for bf16 on kEmulated; throws std::invalid_argument for bf16 on kNone.
 std::string CheckPrecision(Precision p, Bf16Isa isa);
 
-// RAII: CPU autocast on with bfloat16 for kBf16; for kFp32 autocast off (so a float32 region nested in a
-// bf16 one, e.g. an output head, runs in float32). Restores the previous state on destruction and
-// clears autocast's weight-cast cache when the outermost bf16 region ends, as Python's autocast does.
-class AutocastGuard {
- public:
-  explicit AutocastGuard(Precision p);
-  ~AutocastGuard();
-  AutocastGuard(const AutocastGuard&) = delete;
-  AutocastGuard& operator=(const AutocastGuard&) = delete;
-
- private:
-  bool prev_enabled_;
-  at::ScalarType prev_dtype_;
-  bool nested_;
-};
-
 // RAII: keeps autocast's cache of bf16 weight casts alive from construction to destruction (without
 // switching autocast on), so that a net called once per frame casts its float32 weights to bfloat16 once
 // per scope, not once per frame: one bf16 copy saved for backward instead of T (the paper nets: 79 M
@@ -73,6 +59,22 @@ class CastCacheScope {
   ~CastCacheScope();
   CastCacheScope(const CastCacheScope&) = delete;
   CastCacheScope& operator=(const CastCacheScope&) = delete;
+};
+
+// RAII: CPU autocast on with bfloat16 for kBf16; for kFp32 autocast off (so a float32 region nested in a
+// bf16 one, e.g. an output head, runs in float32). Restores the previous state on destruction and
+// clears autocast's weight-cast cache when the outermost bf16 region ends, as Python's autocast does.
+class AutocastGuard {
+ public:
+  explicit AutocastGuard(Precision p);
+  ~AutocastGuard();
+  AutocastGuard(const AutocastGuard&) = delete;
+  AutocastGuard& operator=(const AutocastGuard&) = delete;
+
+ private:
+  bool prev_enabled_;
+  at::ScalarType prev_dtype_;
+  std::optional<CastCacheScope> cast_cache_;  // bf16 only: the region's weight casts
 };
 
 // x in float32 (a no-op when it already is): where the nets leave autocast's bf16 for float32 work.

@@ -4,6 +4,11 @@
 
 namespace rdvo::model {
 
+void SetPrecision(DepthNet& depth, PoseNet& pose, Precision p) {
+  depth->set_precision(p);
+  pose->set_precision(p);
+}
+
 SequenceOutput RunSequence(DepthNet& depth, PoseNet& pose, const torch::Tensor& images) {
   TORCH_CHECK(images.dim() == 5 && images.size(2) == 3 && images.size(0) >= 1 && images.size(1) >= 1,
               "RunSequence: expected images [B,T,3,H,W] with B, T >= 1, got ", images.sizes());

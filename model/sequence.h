@@ -25,6 +25,9 @@ struct SequenceOutput {
   torch::Tensor first_raw_pose_vec;
 };
 
+// Both nets' run-time precision (model/precision.h), as a pair always runs.
+void SetPrecision(DepthNet& depth, PoseNet& pose, Precision p);
+
 // images [B,T,3,H,W] in [0,1], any B >= 1 and T >= 1.
 SequenceOutput RunSequence(DepthNet& depth, PoseNet& pose, const torch::Tensor& images);
 

@@ -312,8 +312,7 @@ Trainer::Trainer(TrainOptions options, model::ModelConfig model_config, std::sha
   }
   depth_->train();
   pose_->train();
-  depth_->set_precision(options_.precision);
-  pose_->set_precision(options_.precision);
+  model::SetPrecision(depth_, pose_, options_.precision);
   comm_.BroadcastModule(*depth_);
   comm_.BroadcastModule(*pose_);
 

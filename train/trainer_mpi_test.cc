@@ -12,6 +12,7 @@
 #include <torch/torch.h>
 
 #include "model/config.h"
+#include "model/sequence.h"
 #include "tests/test_util.h"
 #include "train/checkpoint_dir.h"
 #include "train/comm.h"
@@ -76,8 +77,7 @@ void CheckGradientOf2RanksEquals1RankWith2Windows(const pipeline::AugmentOptions
   torch::manual_seed(3);
   model::DepthNet depth(Tiny());
   model::PoseNet pose(Tiny());
-  depth->set_precision(precision);
-  pose->set_precision(precision);
+  model::SetPrecision(depth, pose, precision);
   comm.BroadcastModule(*depth);
   comm.BroadcastModule(*pose);
   auto loss = TrainingLoss(depth, pose, MakeBatch({mine}), lo, Tiny().rotation);
@@ -95,8 +95,7 @@ void CheckGradientOf2RanksEquals1RankWith2Windows(const pipeline::AugmentOptions
   torch::manual_seed(3);
   model::DepthNet depth1(Tiny());
   model::PoseNet pose1(Tiny());
-  depth1->set_precision(precision);
-  pose1->set_precision(precision);
+  model::SetPrecision(depth1, pose1, precision);
   auto loss1 = TrainingLoss(depth1, pose1, MakeBatch(windows), lo, Tiny().rotation);
   loss1.total.backward();
   std::vector<torch::Tensor> ref;
