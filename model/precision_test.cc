@@ -85,8 +85,7 @@ struct Nets {
 Nets MakeNets(const ModelConfig& c, Precision p) {
   torch::manual_seed(3);
   Nets n{DepthNet(c), PoseNet(c)};
-  n.depth->set_precision(p);
-  n.pose->set_precision(p);
+  SetPrecision(n.depth, n.pose, p);
   return n;
 }
 
@@ -98,6 +97,7 @@ double RelMaxDiff(const torch::Tensor& a, const torch::Tensor& b) {
 TEST(PrecisionTest, Bf16NetsKeepFloat32OutputsStatesAndGradients) {
   torch::set_num_threads(1);
   ModelConfig c = ModelConfig::Preset("tiny");
+  torch::manual_seed(11);  // the same frames every run (the printed differences are then reproducible)
   const torch::Tensor images = torch::rand({2, 3, 3, c.height, c.width});
   Nets fp = MakeNets(c, Precision::kFp32), bf = MakeNets(c, Precision::kBf16);
   EXPECT_EQ(bf.depth->precision(), Precision::kBf16);
