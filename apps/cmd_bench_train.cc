@@ -437,18 +437,24 @@ int BenchTrain(int argc, char** argv) {
   std::printf("\n");
   int rc = 0;
   for (const auto& c : configs) {
+    const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
+    train::TrainBatch batch;  // one rendered window, timed in every precision
+    try {
+      batch = SceneBatch(c, frames, 7);
+      if (o.loss.supervised && !batch.depth.defined()) throw std::runtime_error("the scene has no depth");
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "rdvo bench train: %s failed: %s\n", c.name.c_str(), e.what());
+      return 1;
+    }
     double fp32_step_ms = 0;
     for (const model::Precision precision : precisions) {
       const std::string prec = model::ToString(precision);
-      const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
       const std::string weights = TempPath("weights.pt"), input = TempPath("input.pt");
       const std::string cfg_json = TempPath("config.json"), loss_json = TempPath("loss.json");
       TrainTiming t;
       json py, py_tuned;
       std::string py_profile;
       try {
-        const train::TrainBatch batch = SceneBatch(c, frames, 7);
-        if (o.loss.supervised && !batch.depth.defined()) throw std::runtime_error("the scene has no depth");
         t = TimeTrainStep(c, o, batch, FLAGS_iters, FLAGS_warmup, FLAGS_profile, FLAGS_python ? weights : "", precision);
         if (FLAGS_python) {
           c10::Dict<std::string, torch::Tensor> in;

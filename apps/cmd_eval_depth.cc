@@ -29,7 +29,6 @@ DEFINE_bool(skip_missing, false,
 DEFINE_int64(max_lines, 0, "With --split: evaluate only the first N lines of the list (0 = all)");
 DECLARE_string(checkpoint);   // shared: model checkpoint directory (--split)
 DECLARE_string(kitti_raw);    // shared: KITTI raw root (--split)
-DECLARE_string(precision);    // shared: the nets' precision (--split)
 DECLARE_bool(json);           // --json (defined once in the binary)
 DECLARE_double(max_depth);    // --max-depth (defined once in the binary; eval-depth's default is 80 m)
 DECLARE_double(camera_height);  // --camera-height (apps/shared_flags.cc)
@@ -56,9 +55,7 @@ int RunSplit(eval::DepthEvalOptions depth) {
   if (FLAGS_checkpoint.empty()) throw std::invalid_argument("--split eigen needs --checkpoint");
   if (FLAGS_kitti_raw.empty()) throw std::invalid_argument("--split eigen needs --kitti-raw");
   cli::ApplyThreads();
-  const model::Precision precision = model::ParsePrecision(FLAGS_precision);
-  if (const std::string w = model::CheckPrecision(precision, model::DetectBf16Isa()); !w.empty())
-    std::fprintf(stderr, "rdvo eval-depth: %s\n", w.c_str());
+  const model::Precision precision = cli::PrecisionFromFlag("rdvo eval-depth");
   eval::EigenEvalOptions o;
   o.kitti_raw = FLAGS_kitti_raw;
   o.split_file = FindSplitFile();

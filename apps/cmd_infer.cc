@@ -7,7 +7,6 @@
 
 #include "apps/command.h"
 #include "eval/infer.h"
-#include "model/precision.h"
 
 DEFINE_string(input, "", "Image folder (sorted *.png/*.jpg), video file, or HDF5 shard (*.h5; see --drive)");
 DECLARE_string(calib);  // shared (apps/shared_flags.cc) scaled K -> out/calib.txt");
@@ -28,7 +27,6 @@ DECLARE_int32(scale_window);  // shared (apps/shared_flags.cc)
 DECLARE_double(ground_min_inlier_ratio);  // shared (apps/shared_flags.cc)
 DECLARE_string(checkpoint);  // --checkpoint DIR (defined once in the binary)
 DECLARE_string(out);         // --out DIR (defined once in the binary)
-DECLARE_string(precision);   // shared (apps/shared_flags.cc)
 
 namespace {
 
@@ -52,9 +50,7 @@ int Run(int argc, char** argv) {
     o.camera_height = FLAGS_camera_height;
     o.scale_window = FLAGS_scale_window;
     o.ground_min_inlier_ratio = FLAGS_ground_min_inlier_ratio;
-    o.precision = rdvo::model::ParsePrecision(FLAGS_precision);
-    if (const std::string w = rdvo::model::CheckPrecision(o.precision, rdvo::model::DetectBf16Isa()); !w.empty())
-      std::fprintf(stderr, "rdvo infer: %s\n", w.c_str());
+    o.precision = rdvo::cli::PrecisionFromFlag("rdvo infer");
     const auto s = rdvo::eval::RunInference(o);
     std::printf("%lld frames in %.2f s: %.2f frames/s (network only)\nwrote %s/{depth,preview%s}/, "
                 "poses_kitti.txt, poses_tum.txt, infer.json\n",

@@ -21,7 +21,6 @@ DECLARE_string(out);
 DECLARE_string(config);
 DECLARE_string(mode);
 DECLARE_uint64(seed);
-DECLARE_string(precision);
 
 DEFINE_string(data, "", "train: training shards (manifest.json or its folder)");
 DEFINE_string(val_data, "", "train: held-out shards for depth metrics every --val-every steps");
@@ -189,7 +188,8 @@ int Run(int argc, char** argv) {
     o.tb_image_every = FLAGS_tb_image_every;
     o.seed = FLAGS_seed;
     o.shuffle = FLAGS_shuffle;
-    o.precision = rdvo::model::ParsePrecision(FLAGS_precision);
+    // Every rank checks its own CPU (ranks may sit on different machines); rank 0 reports.
+    o.precision = rdvo::cli::PrecisionFromFlag("rdvo train", comm.is_root());
     auto& r = o.loss.reprojection;
     auto& w = o.loss.weights;
     if (!FLAGS_photometric.empty()) r.photometric = rdvo::train::ParsePhotometricKind(FLAGS_photometric);
@@ -263,17 +263,10 @@ int Run(int argc, char** argv) {
         std::printf("rdvo train: note: the released code trains supervised only; unsupervised `official` adds rdvo's "
                     "edge-aware smoothness\n");
     }
-    {
-      // Every rank checks its own CPU (ranks may sit on different machines); rank 0 reports.
-      const auto isa = rdvo::model::DetectBf16Isa();
-      const std::string warning = rdvo::model::CheckPrecision(o.precision, isa);
-      if (comm.is_root()) {
-        std::printf("rdvo train: precision %s (CPU bf16: %s; ATen CPU capability %s)\n",
-                    rdvo::model::ToString(o.precision).c_str(), rdvo::model::ToString(isa).c_str(),
-                    rdvo::model::CpuCapabilityReport().c_str());
-        if (!warning.empty()) std::fprintf(stderr, "rdvo train: %s\n", warning.c_str());
-      }
-    }
+    if (comm.is_root())
+      std::printf("rdvo train: precision %s (CPU bf16: %s; ATen CPU capability %s)\n",
+                  rdvo::model::ToString(o.precision).c_str(), rdvo::model::ToString(rdvo::model::DetectBf16Isa()).c_str(),
+                  rdvo::model::CpuCapabilityReport().c_str());
     rdvo::train::Trainer trainer(o, cfg, train, val, comm, FLAGS_out, FLAGS_resume);
     const auto s = trainer.Run();
     if (comm.is_root())

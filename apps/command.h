@@ -7,6 +7,8 @@
 #include <string>
 #include <vector>
 
+#include "model/precision.h"
+
 namespace rdvo::cli {
 
 struct Command {
@@ -36,6 +38,10 @@ int NotImplemented(const std::string& name);
 int RequestedThreads();
 // Applies --threads to LibTorch (intra-op) and OpenMP; returns the value applied.
 int ApplyThreads();
+
+// --precision (one value) checked against this CPU (model::CheckPrecision: throws where bf16 cannot run);
+// with `report`, its warning (bf16 emulated) goes to stderr as "<command>: warning: ...".
+model::Precision PrecisionFromFlag(const std::string& command, bool report = true);
 
 }  // namespace rdvo::cli
 

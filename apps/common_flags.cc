@@ -4,12 +4,15 @@
 #include <omp.h>
 #include <torch/torch.h>
 
+#include <cstdio>
 #include <cstdlib>
 #include <stdexcept>
 #include <string>
 #include <thread>
 
 #include "apps/command.h"
+
+DECLARE_string(precision);  // apps/shared_flags.cc
 
 DEFINE_int32(threads, 0,
              "Threads per process for LibTorch/OpenMP (0 = cores / MPI ranks on this node, at least 1)");
@@ -36,6 +39,13 @@ int ApplyThreads() {
   torch::set_num_threads(n);
   omp_set_num_threads(n);
   return n;
+}
+
+model::Precision PrecisionFromFlag(const std::string& command, bool report) {
+  const model::Precision p = model::ParsePrecision(FLAGS_precision);
+  const std::string warning = model::CheckPrecision(p, model::DetectBf16Isa());
+  if (report && !warning.empty()) std::fprintf(stderr, "%s: %s\n", command.c_str(), warning.c_str());
+  return p;
 }
 
 }  // namespace rdvo::cli

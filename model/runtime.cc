@@ -41,14 +41,18 @@ std::string ConfigureCpuCapability(bool bf16) {
   const char* env = std::getenv("ATEN_CPU_CAPABILITY");
   const std::string given = env == nullptr ? "" : env;
   const bool set = bf16 && given.empty() && DetectBf16Isa() != Bf16Isa::kNone;
-  if (set) setenv("ATEN_CPU_CAPABILITY", "avx512", 1);
-  // ATen reads the variable at its first dispatched kernel and keeps the result (DispatchStub.cpp; the
-  // function itself is not exported by Debian's libtorch): one tiny kernel makes it read it now.
-  at::zeros({1}).add_(1);
-  if (set) unsetenv("ATEN_CPU_CAPABILITY");
-  if (set) Report() = "avx512 (set by rdvo)";
-  else if (!given.empty()) Report() = given + " (ATEN_CPU_CAPABILITY)";
-  else Report() = "ATen's default (avx2 where the CPU has it)";
+  if (set) {
+    setenv("ATEN_CPU_CAPABILITY", "avx512", 1);
+    // ATen reads the variable at its first dispatched kernel and keeps the result (DispatchStub.cpp; the
+    // function itself is not exported by Debian's libtorch): one tiny kernel makes it read it now.
+    at::zeros({1}).add_(1);
+    unsetenv("ATEN_CPU_CAPABILITY");
+    Report() = "avx512 (set by rdvo)";
+  } else if (!given.empty()) {
+    Report() = given + " (ATEN_CPU_CAPABILITY)";
+  } else {
+    Report() = "ATen's default (avx2 where the CPU has it)";
+  }
   return Report();
 }
 
