@@ -56,6 +56,9 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(GFLAGS REQUIRED IMPORTED_TARGET gflags)
 pkg_check_modules(GLOG REQUIRED IMPORTED_TARGET libglog)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
+# ISA-L: CRC-32C (tensorboard/) and the fast deflate of shard chunks (preprocess/chunk_codec.cc).
+pkg_check_modules(ISAL REQUIRED IMPORTED_TARGET GLOBAL libisal)
+find_package(ZLIB REQUIRED)
 find_package(benchmark QUIET)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 

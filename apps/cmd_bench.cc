@@ -27,6 +27,7 @@
 #include "model/pose_net.h"
 #include "model/sequence.h"
 #include "model/summary.h"
+#include "bench/preprocess_bench.h"
 #include "preprocess/preprocess.h"
 #include "rdvo_source_dir.h"  // RDVO_SOURCE_DIR (generated)
 
@@ -36,6 +37,7 @@ DECLARE_string(config);
 DECLARE_int32(frames);
 DECLARE_int32(height);
 DECLARE_int32(width);
+DECLARE_int32(compression);  // apps/cmd_preprocess.cc
 DEFINE_int32(iters, 3, "bench model: timed repetitions (after --warmup)");
 DEFINE_int32(warmup, 1, "bench model: untimed repetitions first");
 DEFINE_double(width_mult, 0, "bench model: width multiplier override (0 = the preset's)");
@@ -189,8 +191,8 @@ int BenchModel(int argc, char** argv) {
   return rc;
 }
 
-// rdvo bench preprocess [SEQ_DIR]: frames/s of the whole preprocessing path vs PNG decode only, on a
-// folder laid out like kitti_odom_seq/* (image_l/, calib.txt, poses.txt). Owned by the preprocess work.
+// rdvo bench preprocess [SEQ_DIR]: frames/s of the whole preprocessing path vs decoding alone, both on
+// --threads threads, on a folder laid out like kitti_odom_seq/* (image_l/, calib.txt, poses.txt).
 int BenchPreprocessCmd(int argc, char** argv) {
   namespace fs = std::filesystem;
   rdvo::preprocess::PreprocessOptions o;
@@ -201,14 +203,19 @@ int BenchPreprocessCmd(int argc, char** argv) {
   o.folder.poses = (seq / "poses.txt").string();
   o.height = FLAGS_height > 0 ? FLAGS_height : 128;
   o.width = FLAGS_width > 0 ? FLAGS_width : 416;
+  o.compression_level = FLAGS_compression;
   o.out_dir = (fs::temp_directory_path() / ("rdvo-bench-preprocess-" + std::to_string(getpid()))).string();
   try {
-    const auto r = rdvo::preprocess::BenchPreprocess(o);
+    o.threads = rdvo::cli::RequestedThreads();
+    const auto r = rdvo::bench::BenchPreprocess(o);
     fs::remove_all(o.out_dir);
-    std::printf("preprocess %s: %lld frames -> %dx%d\n  PNG decode only: %.1f frames/s\n  full preprocess: %.1f frames/s "
-                "(decode + RGB + INTER_AREA + HDF5 deflate 4, 1 job)\n",
-                seq.string().c_str(), static_cast<long long>(r.frames), o.width, o.height, r.decode_fps,
-                r.preprocess_fps);
+    std::printf("preprocess %s: %lld frames -> %dx%d, %d thread(s), --compression %d\n"
+                "  decode only: %.1f frames/s\n"
+                "  full preprocess: %.1f frames/s (decode, INTER_AREA, RGB, compress, HDF5), %.1f KiB/frame stored\n"
+                "  ratio: %.2f\n",
+                seq.string().c_str(), static_cast<long long>(r.frames), o.width, o.height, r.threads,
+                o.compression_level, r.decode_fps, r.preprocess_fps, r.shard_bytes_per_frame / 1024.0,
+                r.decode_fps > 0 ? r.preprocess_fps / r.decode_fps : 0.0);
     return 0;
   } catch (const std::exception& e) {
     fs::remove_all(o.out_dir);
@@ -227,7 +234,7 @@ const std::vector<Benchmark>& Benchmarks() {
   static const std::vector<Benchmark> table = {
       {"model", "DepthNet+PoseNet forward and forward+backward ms/frame, peak RSS [--config --frames --python]",
        BenchModel},
-      {"preprocess", "preprocessing frames/s vs PNG-decode-only frames/s [SEQ_DIR --height --width]",
+      {"preprocess", "preprocessing frames/s vs decode-only frames/s, same threads [SEQ_DIR --height --width --threads --compression]",
        BenchPreprocessCmd},
       {"train", "train step (fw+bw nets, losses, backward, Adam) ms/frame vs Python [--config --frames --python --profile K "
        "--precision fp32,bf16]",

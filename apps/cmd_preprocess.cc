@@ -1,6 +1,7 @@
 // rdvo preprocess: Read KITTI raw/odometry/image folders, select 0.3 m keyframes, write HDF5 shards.
 #include <gflags/gflags.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
@@ -32,10 +33,10 @@ DEFINE_string(window_sampling, "keyframes",
               "per-frame (the released code): a window starts at every raw frame, grown greedily by frames "
               ">= --min-baseline from its last accepted one; incomplete windows at a drive's end are dropped "
               "(needs poses)");
-DEFINE_int32(compression, 4, "Deflate level 0..9 for frames/depth (0 = off)");
+DEFINE_int32(compression, 2, "Deflate level 0..9 for frames/depth: 1..3 ISA-L (fast), 4..9 zlib (denser), 0 = off");
 DEFINE_bool(hdf5_shuffle, true, "HDF5 shuffle filter before deflate");
 DEFINE_double(shard_size_mb, 1024, "Shard size cap (uncompressed frame bytes; whole drives per shard)");
-DEFINE_int32(jobs, 1, "Drives processed in parallel (decode/resize threads)");
+DEFINE_int32(jobs, 1, "Drives processed in parallel; --threads (0 = cores) is shared among them, each job decoding, resizing and compressing its frames on its share");
 DEFINE_int32(task_index, 0, "This task's index in a split job (Slurm array / MPI rank)");
 DEFINE_int32(task_count, 1, "Number of tasks of a split job (each writes manifest.task-I-of-N.json)");
 DEFINE_bool(merge_manifests, false, "Join --out's manifest.task-*-of-N.json into manifest.json and exit");
@@ -108,6 +109,8 @@ int Run(int argc, char** argv) {
     o.shuffle = FLAGS_hdf5_shuffle;
     o.shard_size_mb = FLAGS_shard_size_mb;
     o.jobs = FLAGS_jobs;
+    // --threads (0 = the cores) is the process's total: each of the --jobs drives gets its share.
+    o.threads = std::max(1, rdvo::cli::RequestedThreads() / std::max(1, FLAGS_jobs));
     o.task_index = FLAGS_task_index;
     o.task_count = FLAGS_task_count;
     o.progress = FLAGS_progress;

@@ -6,9 +6,10 @@ if(benchmark_FOUND AND TARGET rdvo_model)
   target_link_libraries(bench_model PRIVATE rdvo_model benchmark::benchmark)
 endif()
 
-# rdvo_bench: benchmark logic behind `rdvo bench learn` (the flags live in apps/cmd_bench_learn.cc).
+# rdvo_bench: benchmark logic behind `rdvo bench learn` and `rdvo bench preprocess` (the flags live in
+# apps/cmd_bench_learn.cc and apps/cmd_bench.cc).
 if(TARGET rdvo_infer AND TARGET rdvo_preprocess)
-  add_library(rdvo_bench STATIC learn.cc)
+  add_library(rdvo_bench STATIC learn.cc preprocess_bench.cc)
   rdvo_torch_target(rdvo_bench)
   target_link_libraries(rdvo_bench PUBLIC rdvo_infer rdvo_eval rdvo_preprocess rdvo_model)
   target_link_libraries(rdvo PRIVATE rdvo_bench)

@@ -13,7 +13,7 @@ endif()
 target_include_directories(rdvo_preprocess PUBLIC ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(rdvo_preprocess PUBLIC ${HDF5_C_DEFINITIONS} ${HDF5_DEFINITIONS})
 target_link_libraries(rdvo_preprocess PUBLIC rdvo_geometry ${OpenCV_LIBS} ${RDVO_HDF5_LIBS}
-  nlohmann_json::nlohmann_json PkgConfig::LIBZIP)
+  nlohmann_json::nlohmann_json PkgConfig::LIBZIP PkgConfig::ISAL ZLIB::ZLIB)
 
 file(GLOB RDVO_PREPROCESS_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
 list(FILTER RDVO_PREPROCESS_TESTS EXCLUDE REGEX ".*/file_lock_test\\.cc$")  # registered below

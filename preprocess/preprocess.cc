@@ -1,20 +1,24 @@
 // The preprocessing job (see preprocess.h).
 #include "preprocess/preprocess.h"
 
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <deque>
 #include <filesystem>
+#include <functional>
 #include <future>
 #include <map>
 #include <regex>
 #include <set>
 #include <stdexcept>
+#include <thread>
 #include <unistd.h>
 
 #include "common/fault_hooks.h"
@@ -40,7 +44,43 @@ std::string FormatEta(double s) {
   return buf;
 }
 
+// OpenCV runs single-threaded while this lives (cv::setNumThreads is process-wide: restored after).
+class SequentialOpenCv {
+ public:
+  SequentialOpenCv() : saved_(cv::getNumThreads()) { cv::setNumThreads(0); }
+  ~SequentialOpenCv() { cv::setNumThreads(saved_); }
+  SequentialOpenCv(const SequentialOpenCv&) = delete;
+  SequentialOpenCv& operator=(const SequentialOpenCv&) = delete;
+
+ private:
+  int saved_;
+};
+
 }  // namespace
+
+void ParallelFor(size_t n, int threads, const std::function<void(size_t)>& fn) {
+  std::atomic<size_t> next{0};
+  std::atomic<bool> failed{false};
+  std::exception_ptr error;
+  std::mutex error_mutex;
+  auto work = [&] {
+    for (size_t i; !failed && (i = next++) < n;) {
+      try {
+        fn(i);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(error_mutex);
+        if (!error) error = std::current_exception();
+        failed = true;
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  const size_t extra = std::min<size_t>(n, static_cast<size_t>(std::max(1, threads))) - (n > 0 ? 1 : 0);
+  for (size_t t = 0; t < extra; ++t) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+  if (error) std::rethrow_exception(error);
+}
 
 void PreprocessOptions::Check() const {
   const int sources = !kitti_raw.empty() + !kitti_odom.empty() + !folder.images.empty();
@@ -58,6 +98,7 @@ void PreprocessOptions::Check() const {
   if (compression_level < 0 || compression_level > 9) throw std::invalid_argument("--compression must be in 0..9");
   if (!(shard_size_mb > 0)) throw std::invalid_argument("--shard-size-mb must be > 0");
   if (jobs < 1) throw std::invalid_argument("--jobs must be >= 1 (got " + std::to_string(jobs) + ")");
+  if (threads < 1) throw std::invalid_argument("--threads must be >= 1 per job (got " + std::to_string(threads) + ")");
   if (task_count < 1 || task_index < 0 || task_index >= task_count)
     throw std::invalid_argument("need 0 <= --task-index < --task-count (got " + std::to_string(task_index) + " of " +
                                 std::to_string(task_count) + ")");
@@ -171,14 +212,14 @@ ProcessedDrive ProcessDrive(const DriveSource& drive, const PreprocessOptions& o
         static_cast<int>(drive.frames.size()),
         [&](int i) {
           cv::Mat gray;
-          cv::cvtColor(ResizeImage(LoadFrameImage(drive, drive.frames[i]), W, H), gray, cv::COLOR_RGB2GRAY);
+          cv::cvtColor(LoadFrameImageResized(drive, drive.frames[i], W, H), gray, cv::COLOR_RGB2GRAY);
           return gray;
         },
         options.min_flow_px);
   }
   geometry::PinholeIntrinsics intr = geometry::PinholeIntrinsics::FromK(drive.K);
   const Eigen::Matrix3d K_out = intr.Resized(drive.width, drive.height, W, H).K();
-  DriveMeta& m = out.meta;
+  DriveMeta& m = out.drive.meta;
   m.name = drive.name;
   m.height = H;
   m.width = W;
@@ -188,8 +229,6 @@ ProcessedDrive ProcessDrive(const DriveSource& drive, const PreprocessOptions& o
   m.seq_len = options.seq_len;
   for (const int k : kept) {
     const SourceFrame& f = drive.frames[k];
-    out.images.push_back(ResizeImage(LoadFrameImage(drive, f), W, H));
-    if (m.has_depth) out.depths.push_back(LoadFrameDepth(drive, f, W, H, K_out));
     m.T_world_cam.push_back(f.T_world_cam);
     m.source_index.push_back(f.index);
     m.source_files.push_back(f.name);
@@ -205,6 +244,23 @@ ProcessedDrive ProcessDrive(const DriveSource& drive, const PreprocessOptions& o
     m.windows = MakeWindows(static_cast<int>(kept.size()), options.seq_len, options.stride);
   }
   m.Check();
+  if (m.windows.empty()) return out;  // skipped by the caller: nothing to decode
+  // Decode, resize and compress the kept frames on options.threads threads (each frame on its own;
+  // only the encoded chunks are kept, 2-3x smaller than the pixels).
+  ChunkFilters& filters = out.drive.filters;
+  filters.compression_level = options.compression_level;
+  filters.shuffle = options.shuffle;
+  out.drive.frames.resize(kept.size());
+  if (m.has_depth) out.drive.depths.resize(kept.size());
+  ParallelFor(kept.size(), options.threads, [&](size_t i) {
+    const SourceFrame& f = drive.frames[kept[i]];
+    try {
+      out.drive.frames[i] = EncodeImage(LoadFrameImageResized(drive, f, W, H), H, W, filters);
+      if (m.has_depth) out.drive.depths[i] = EncodeDepth(LoadFrameDepth(drive, f, W, H, K_out), H, W, filters);
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(f.image_path + ": " + e.what());
+    }
+  });
   return out;
 }
 
@@ -237,6 +293,9 @@ std::string TaskManifestName(int task_index, int task_count) {
 
 PreprocessResult RunPreprocess(const PreprocessOptions& options) {
   options.Check();
+  // Frames are spread over threads here (options.jobs x options.threads), so OpenCV's own pool must not
+  // split each resize again: under TBB that made an INTER_AREA resize 5x slower (3.1 vs 0.6 ms a frame).
+  const SequentialOpenCv sequential_opencv;
   const auto t0 = Clock::now();
   const std::vector<DriveSource> drives = ListSources(options);
   if (drives.empty())
@@ -354,26 +413,27 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
       ProcessedDrive pd = inflight.front().get();
       inflight.pop_front();
       if (next < plan->drive_indices.size()) launch();
-      if (pd.meta.windows.empty()) {
+      const DriveMeta& meta = pd.drive.meta;
+      if (meta.windows.empty()) {
         // Fewer keyframes than --seq-len: no window can be formed. Skip the drive (and say so) rather
         // than fail the whole job; the shard records it so that a rerun still reuses the shard.
         if (options.window_sampling == WindowSampling::kPerFrame)
           std::fprintf(stderr, "%srdvo preprocess: warning: drive %s (%lld frames): no window of --seq-len %d frames "
                        "%g m apart fits before the drive ends (--window-sampling per-frame): skipped\n",
-                       options.progress ? "\n" : "", pd.meta.name.c_str(), static_cast<long long>(pd.source_frames),
+                       options.progress ? "\n" : "", meta.name.c_str(), static_cast<long long>(pd.source_frames),
                        options.seq_len, options.min_baseline);
         else
           std::fprintf(stderr, "%srdvo preprocess: warning: drive %s has %lld keyframes (of %lld frames), fewer than "
-                       "--seq-len %d: skipped\n", options.progress ? "\n" : "", pd.meta.name.c_str(),
-                       static_cast<long long>(pd.meta.num_frames()), static_cast<long long>(pd.source_frames),
+                       "--seq-len %d: skipped\n", options.progress ? "\n" : "", meta.name.c_str(),
+                       static_cast<long long>(meta.num_frames()), static_cast<long long>(pd.source_frames),
                        options.seq_len);
-        writer.AddSkippedDrive(pd.meta.name);
+        writer.AddSkippedDrive(meta.name);
         ++result.drives_skipped;
-        result.skipped_drives.push_back(pd.meta.name);
+        result.skipped_drives.push_back(meta.name);
       } else {
-        writer.AddDrive(pd.meta, pd.images, pd.depths);
+        writer.AddEncodedDrive(pd.drive);
         fault::PausePoint("shard-write");  // test hook (common/fault_hooks.h): killed mid-shard
-        result.kept_frames += pd.meta.num_frames();
+        result.kept_frames += meta.num_frames();
       }
       done_frames += pd.source_frames;
       ++done_drives;
@@ -418,36 +478,6 @@ Manifest MergeTaskManifests(const std::string& out_dir) {
   Manifest merged = MergeManifests(paths);
   WriteManifest((fs::path(out_dir) / "manifest.json").string(), merged);
   return merged;
-}
-
-BenchResult BenchPreprocess(const PreprocessOptions& options) {
-  const std::vector<DriveSource> drives = ListSources(options);
-  BenchResult r;
-  auto t0 = Clock::now();
-  int64_t n = 0;
-  for (const auto& d : drives)
-    for (const auto& f : d.frames) {
-      const cv::Mat im = cv::imread(f.image_path, cv::IMREAD_COLOR);
-      if (im.empty()) throw std::runtime_error(f.image_path + ": cannot decode image");
-      ++n;
-    }
-  const double decode_s = Seconds(t0, Clock::now());
-  PreprocessOptions o = options;
-  o.task_index = 0;
-  o.task_count = 1;
-  o.progress = false;
-  o.min_baseline = 0;  // every frame goes through the whole path
-  // A fresh sub-folder so that nothing is skipped; removed afterwards.
-  o.out_dir = (fs::path(options.out_dir) / ("bench-" + std::to_string(::getpid()))).string();
-  if (fs::exists(o.out_dir)) throw std::runtime_error(o.out_dir + ": exists already");
-  t0 = Clock::now();
-  RunPreprocess(o);
-  fs::remove_all(o.out_dir);
-  const double full_s = Seconds(t0, Clock::now());
-  r.frames = n;
-  r.decode_fps = decode_s > 0 ? n / decode_s : 0;
-  r.preprocess_fps = full_s > 0 ? n / full_s : 0;
-  return r;
 }
 
 }  // namespace rdvo::preprocess

@@ -7,6 +7,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -38,10 +39,11 @@ struct PreprocessOptions {
   // needs poses. Stored in ConfigJson only when kPerFrame, so default shards are unchanged.
   WindowSampling window_sampling = WindowSampling::kKeyframes;
   int height = 128, width = 416;
-  int compression_level = 4;
+  int compression_level = 2;         // ChunkFilters (chunk_codec.h): 1..3 ISA-L, 4..9 zlib, 0 none
   bool shuffle = true;
   double shard_size_mb = 1024;        // cap on a shard's uncompressed frame bytes (whole drives)
-  int jobs = 1;
+  int jobs = 1;                       // drives in parallel
+  int threads = 1;                    // frames of a drive in parallel (decode, resize, compress), per job
   int task_index = 0, task_count = 1;
   bool progress = true;
 
@@ -54,13 +56,12 @@ struct PreprocessOptions {
 std::vector<DriveSource> ListSources(const PreprocessOptions& options);
 
 struct ProcessedDrive {
-  DriveMeta meta;
-  std::vector<cv::Mat> images;  // RGB at output resolution
-  std::vector<cv::Mat> depths;  // CV_32F (empty when no depth)
+  EncodedDrive drive;  // frames/depth as HDF5 chunks (none when the drive has no window)
   int64_t source_frames = 0;
 };
 // Keyframes (or, per-frame, every raw frame some window uses), image decode + INTER_AREA resize, K
-// scaling, depth at output resolution, windows (indices into the stored frames).
+// scaling, depth at output resolution, windows (indices into the stored frames), and the frames encoded
+// for the shard (compressed, checksummed) on options.threads threads.
 ProcessedDrive ProcessDrive(const DriveSource& drive, const PreprocessOptions& options);
 // RGB uint8 image resized with INTER_AREA (a copy if the size is unchanged).
 cv::Mat ResizeImage(const cv::Mat& rgb, int width, int height);
@@ -89,12 +90,8 @@ std::string TaskManifestName(int task_index, int task_count);
 // Merges out_dir/manifest.task-*-of-N.json (all N present) into out_dir/manifest.json.
 Manifest MergeTaskManifests(const std::string& out_dir);
 
-struct BenchResult {
-  int64_t frames = 0;
-  double decode_fps = 0;      // PNG decode only
-  double preprocess_fps = 0;  // decode + RGB + resize + depth + HDF5 write (one job)
-};
-// Benchmark for `rdvo bench preprocess`: the same images decoded alone vs fully preprocessed.
-BenchResult BenchPreprocess(const PreprocessOptions& options);
+// Runs fn(0), ..., fn(n-1) on `threads` threads (the caller's included), each index once. The first
+// exception thrown is rethrown here once every thread has stopped (no new index starts after it).
+void ParallelFor(size_t n, int threads, const std::function<void(size_t)>& fn);
 
 }  // namespace rdvo::preprocess

@@ -9,6 +9,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <atomic>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -307,6 +308,58 @@ TEST(Keyframes, BaselineRuleAndWindows) {
   ASSERT_EQ(w.size(), 3u);
   EXPECT_EQ(w[2], (std::vector<int32_t>{4, 5, 6}));
   EXPECT_TRUE(MakeWindows(2, 3, 1).empty());
+}
+
+// The decode-as-stored fast path (gray resized as one channel, colour converted after the resize)
+// against the plain one: OpenCV's colour decode, BGR->RGB, then INTER_AREA. Pixel for pixel.
+TEST(LoadFrameImageResized, EqualsDecodingInColourThenResizing) {
+  testing::TempDir tmp("resized");
+  auto noise = [&](int type) {
+    cv::Mat m(61, 203, type);
+    cv::randu(m, 0, 255);
+    cv::GaussianBlur(m, m, cv::Size(5, 5), 0);
+    return m;
+  };
+  cv::Mat gray = noise(CV_8UC1), bgr = noise(CV_8UC3), bgra = noise(CV_8UC4), deep;
+  noise(CV_8UC3).convertTo(deep, CV_16UC3, 257.0);
+  const std::vector<std::pair<std::string, cv::Mat>> files = {
+      {"gray.png", gray}, {"bgr.png", bgr}, {"bgra.png", bgra}, {"deep16.png", deep}, {"bgr.jpg", bgr}, {"gray.jpg", gray}};
+  for (const auto& [name, image] : files) {
+    SCOPED_TRACE(name);
+    const std::string path = (tmp / name).string();
+    ASSERT_TRUE(cv::imwrite(path, image));
+    DriveSource drive;
+    drive.width = image.cols;
+    drive.height = image.rows;
+    SourceFrame frame;
+    frame.image_path = path;
+    cv::Mat reference;
+    cv::cvtColor(cv::imread(path, cv::IMREAD_COLOR), reference, cv::COLOR_BGR2RGB);
+    EXPECT_EQ(cv::norm(LoadFrameImage(drive, frame), reference, cv::NORM_INF), 0);
+    for (const cv::Size out : {cv::Size(64, 20), cv::Size(image.cols, image.rows)}) {
+      const cv::Mat fast = LoadFrameImageResized(drive, frame, out.width, out.height);
+      ASSERT_EQ(fast.type(), CV_8UC3);
+      ASSERT_EQ(fast.size(), out);
+      EXPECT_EQ(cv::norm(fast, ResizeImage(reference, out.width, out.height), cv::NORM_INF), 0);
+    }
+  }
+}
+
+TEST(ParallelFor, RunsEveryIndexOnceAndRethrowsTheFirstError) {
+  for (int threads : {1, 2, 5}) {
+    std::vector<std::atomic<int>> hits(1000);
+    ParallelFor(hits.size(), threads, [&](size_t i) { ++hits[i]; });
+    for (const auto& h : hits) ASSERT_EQ(h.load(), 1) << threads << " threads";
+    std::atomic<int> after{0};
+    EXPECT_THROW(ParallelFor(1000, threads,
+                             [&](size_t i) {
+                               if (i == 10) throw std::runtime_error("frame 10");
+                               if (i > 600) ++after;
+                             }),
+                 std::runtime_error);
+    EXPECT_LT(after.load(), 399) << "indices kept starting after the error";  // stops early
+  }
+  ParallelFor(0, 4, [](size_t) { FAIL(); });
 }
 
 }  // namespace

@@ -5,7 +5,9 @@
 #include "preprocess/hdf5_access.h"
 #include <hdf5.h>
 #include <unistd.h>
+#include <zlib.h>
 
+#include <algorithm>
 #include <array>
 #include <atomic>
 #include <cmath>
@@ -165,11 +167,14 @@ Hid CreateDataset(hid_t group, const std::string& name, hid_t file_type, const D
   std::vector<hsize_t> chunk = spec.chunk;
   for (auto& c : chunk) c = std::max<hsize_t>(1, c);
   CheckStatus(H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()), file, "chunk " + name);
-  if (spec.compression_level > 0) {
-    if (spec.shuffle) CheckStatus(H5Pset_shuffle(dcpl.get()), file, "shuffle " + name);
-    CheckStatus(H5Pset_deflate(dcpl.get(), static_cast<unsigned>(spec.compression_level)), file, "deflate " + name);
+  ChunkFilters filters;
+  filters.compression_level = spec.compression_level;
+  filters.shuffle = spec.shuffle;
+  try {
+    SetChunkFilters(dcpl.get(), filters);
+  } catch (const std::exception& e) {
+    throw std::runtime_error(file + ": " + name + ": " + e.what());
   }
-  CheckStatus(H5Pset_fletcher32(dcpl.get()), file, "fletcher32 " + name);
   return Check(H5Dcreate2(group, name.c_str(), file_type, space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT), file,
                "create dataset " + name);
 }
@@ -189,17 +194,13 @@ uint32_t WriteWhole(hid_t group, const std::string& name, const std::vector<T>& 
   return crc;
 }
 
-// Writes one [1, ...] slab at row `row` of a chunked dataset.
-void WriteRow(hid_t ds, hsize_t row, const std::vector<hsize_t>& dims, hid_t mem_type, const void* data,
-              const std::string& file, const std::string& what) {
-  Hid fspace = Check(H5Dget_space(ds), file, "space of " + what);
-  std::vector<hsize_t> start(dims.size(), 0), count = dims;
-  start[0] = row;
-  count[0] = 1;
-  CheckStatus(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr), file,
-              "select " + what);
-  Hid mspace = Check(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), file, "mem space");
-  CheckStatus(H5Dwrite(ds, mem_type, mspace.get(), fspace.get(), H5P_DEFAULT, data), file, "write " + what);
+// Stores an encoded chunk (chunk_codec.h) as row `row` of a dataset chunked one row per chunk.
+void WriteChunkRow(hid_t ds, hsize_t row, size_t rank, const std::vector<uint8_t>& chunk, const std::string& file,
+                   const std::string& what) {
+  std::vector<hsize_t> offset(rank, 0);
+  offset[0] = row;
+  CheckStatus(H5Dwrite_chunk(ds, H5P_DEFAULT, /*filters=*/0, offset.data(), chunk.size(), chunk.data()), file,
+              "write " + what);
 }
 
 void ReadRow(hid_t ds, hsize_t row, const std::vector<hsize_t>& dims, hid_t mem_type, void* data,
@@ -289,19 +290,19 @@ std::mutex& Hdf5Mutex() {
 }
 
 uint32_t Crc32(const void* data, size_t size, uint32_t crc) {
-  static const std::array<uint32_t, 256> table = [] {
-    std::array<uint32_t, 256> t{};
-    for (uint32_t i = 0; i < 256; ++i) {
-      uint32_t c = i;
-      for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-      t[i] = c;
-    }
-    return t;
-  }();
-  const auto* p = static_cast<const uint8_t*>(data);
-  crc = ~crc;
-  for (size_t i = 0; i < size; ++i) crc = table[(crc ^ p[i]) & 0xFF] ^ (crc >> 8);
-  return ~crc;
+  const auto* p = static_cast<const Bytef*>(data);
+  // zlib takes uInt lengths: feed huge ranges in pieces.
+  while (size > 0) {
+    const uInt n = static_cast<uInt>(std::min<size_t>(size, 1u << 30));
+    crc = static_cast<uint32_t>(crc32(crc, p, n));
+    p += n;
+    size -= n;
+  }
+  return crc;
+}
+
+uint32_t Crc32Combine(uint32_t crc_a, uint32_t crc_b, size_t size_b) {
+  return static_cast<uint32_t>(crc32_combine(crc_a, crc_b, static_cast<z_off_t>(size_b)));
 }
 
 void DriveMeta::Check() const {
@@ -370,36 +371,74 @@ ShardWriter::~ShardWriter() {
   }
 }
 
+EncodedFrame EncodeImage(const cv::Mat& rgb, int height, int width, const ChunkFilters& filters) {
+  if (rgb.type() != CV_8UC3 || rgb.rows != height || rgb.cols != width || !rgb.isContinuous())
+    throw std::invalid_argument("image is not continuous CV_8UC3 " + std::to_string(width) + "x" +
+                                std::to_string(height));
+  const size_t bytes = static_cast<size_t>(height) * width * 3;
+  return {EncodeChunk(rgb.data, bytes, 1, filters), Crc32(rgb.data, bytes)};
+}
+
+EncodedFrame EncodeDepth(const cv::Mat& depth, int height, int width, const ChunkFilters& filters) {
+  if (depth.type() != CV_32F || depth.rows != height || depth.cols != width)
+    throw std::invalid_argument("depth is not CV_32F of the image size");
+  std::vector<uint16_t> q(static_cast<size_t>(height) * width);
+  for (int r = 0; r < height; ++r) {
+    const float* row = depth.ptr<float>(r);
+    for (int c = 0; c < width; ++c) {
+      const float z = row[c];
+      const double v = (std::isfinite(z) && z > 0) ? std::round(z * kDepthScale) : 0.0;
+      q[static_cast<size_t>(r) * width + c] = static_cast<uint16_t>(std::clamp(v, 0.0, 65535.0));
+    }
+  }
+  const size_t bytes = q.size() * sizeof(uint16_t);
+  return {EncodeChunk(q.data(), bytes, sizeof(uint16_t), filters), Crc32(q.data(), bytes)};
+}
+
+EncodedDrive EncodeDrive(const DriveMeta& meta, const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& depths,
+                         const ChunkFilters& filters) {
+  meta.Check();
+  const size_t F = static_cast<size_t>(meta.num_frames());
+  if (images.size() != F) throw std::invalid_argument("drive " + meta.name + ": image count mismatch");
+  if (meta.has_depth && depths.size() != F) throw std::invalid_argument("drive " + meta.name + ": depth count mismatch");
+  EncodedDrive out;
+  out.meta = meta;
+  out.filters = filters;
+  try {
+    for (const auto& im : images) out.frames.push_back(EncodeImage(im, meta.height, meta.width, filters));
+    if (meta.has_depth)
+      for (const auto& d : depths) out.depths.push_back(EncodeDepth(d, meta.height, meta.width, filters));
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument("drive " + meta.name + ": " + e.what());
+  }
+  return out;
+}
+
 void ShardWriter::AddDrive(const DriveMeta& meta, const std::vector<cv::Mat>& images,
                            const std::vector<cv::Mat>& depths) {
-  if (impl_->finished) throw std::logic_error("ShardWriter::AddDrive after Finish");
+  ChunkFilters filters;
+  filters.compression_level = impl_->options.compression_level;
+  filters.shuffle = impl_->options.shuffle;
+  try {
+    AddEncodedDrive(EncodeDrive(meta, images, depths, filters));
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(impl_->path + ": " + e.what());
+  }
+}
+
+void ShardWriter::AddEncodedDrive(const EncodedDrive& drive) {
+  if (impl_->finished) throw std::logic_error("ShardWriter::AddEncodedDrive after Finish");
+  const DriveMeta& meta = drive.meta;
   meta.Check();
   const std::string& file = impl_->path;
   const size_t F = static_cast<size_t>(meta.num_frames());
   const int H = meta.height, W = meta.width;
-  if (images.size() != F) throw std::invalid_argument(file + ": drive " + meta.name + ": image count mismatch");
-  if (meta.has_depth && depths.size() != F)
+  if (drive.filters.compression_level != impl_->options.compression_level ||
+      drive.filters.shuffle != impl_->options.shuffle)
+    throw std::invalid_argument(file + ": drive " + meta.name + " was encoded with other compression options");
+  if (drive.frames.size() != F) throw std::invalid_argument(file + ": drive " + meta.name + ": image count mismatch");
+  if (drive.depths.size() != (meta.has_depth ? F : 0))
     throw std::invalid_argument(file + ": drive " + meta.name + ": depth count mismatch");
-  for (const auto& im : images)
-    if (im.type() != CV_8UC3 || im.rows != H || im.cols != W || !im.isContinuous())
-      throw std::invalid_argument(file + ": drive " + meta.name + ": image is not continuous CV_8UC3 " +
-                                  std::to_string(W) + "x" + std::to_string(H));
-  // Quantise depth outside the lock.
-  std::vector<std::vector<uint16_t>> depth_u16;
-  if (meta.has_depth) {
-    for (const auto& d : depths) {
-      if (d.type() != CV_32F || d.rows != H || d.cols != W)
-        throw std::invalid_argument(file + ": drive " + meta.name + ": depth is not CV_32F of the image size");
-      std::vector<uint16_t> q(static_cast<size_t>(H) * W);
-      for (int r = 0; r < H; ++r)
-        for (int c = 0; c < W; ++c) {
-          const float z = d.at<float>(r, c);
-          const double v = (std::isfinite(z) && z > 0) ? std::round(z * kDepthScale) : 0.0;
-          q[static_cast<size_t>(r) * W + c] = static_cast<uint16_t>(std::clamp(v, 0.0, 65535.0));
-        }
-      depth_u16.push_back(std::move(q));
-    }
-  }
   std::vector<double> K(9), T(F * 16), ts(meta.timestamps);
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) K[r * 3 + c] = meta.K(r, c);
@@ -414,6 +453,16 @@ void ShardWriter::AddDrive(const DriveMeta& meta, const std::vector<cv::Mat>& im
   std::vector<int32_t> windows(Wn * N);
   for (size_t w = 0; w < Wn; ++w)
     for (size_t j = 0; j < N; ++j) windows[w * N + j] = meta.windows[w][j];
+  // The dataset CRC is the CRC of all frames in order, combined from the per-frame ones.
+  auto per_frame = [](const std::vector<EncodedFrame>& frames, size_t frame_bytes, uint32_t* whole) {
+    std::vector<uint32_t> crcs;
+    *whole = 0;
+    for (const auto& e : frames) {
+      crcs.push_back(e.crc32);
+      *whole = Crc32Combine(*whole, e.crc32, frame_bytes);
+    }
+    return crcs;
+  };
 
   std::lock_guard<std::mutex> lock(Hdf5Mutex());
   const size_t index = impl_->summary.drives.size();
@@ -439,14 +488,9 @@ void ShardWriter::AddDrive(const DriveMeta& meta, const std::vector<cv::Mat>& im
     spec.compression_level = impl_->options.compression_level;
     spec.shuffle = impl_->options.shuffle;
     Hid ds = CreateDataset(g, "frames", H5T_STD_U8LE, spec, file);
-    std::vector<uint32_t> frame_crc(F);
+    for (size_t f = 0; f < F; ++f) WriteChunkRow(ds.get(), f, 4, drive.frames[f].chunk, file, gname + "/frames");
     uint32_t crc = 0;
-    for (size_t f = 0; f < F; ++f) {
-      WriteRow(ds.get(), f, spec.dims, H5T_NATIVE_UINT8, images[f].data, file, gname + "/frames");
-      const size_t bytes = static_cast<size_t>(H) * W * 3;
-      frame_crc[f] = Crc32(images[f].data, bytes);
-      crc = Crc32(images[f].data, bytes, crc);
-    }
+    const std::vector<uint32_t> frame_crc = per_frame(drive.frames, static_cast<size_t>(H) * W * 3, &crc);
     WriteScalarAttr<uint32_t>(ds.get(), "crc32", crc, file);
     WriteScalarAttr<int32_t>(ds.get(), "compression_level", impl_->options.compression_level, file);
     crcs.push_back(crc);
@@ -459,13 +503,9 @@ void ShardWriter::AddDrive(const DriveMeta& meta, const std::vector<cv::Mat>& im
     spec.compression_level = impl_->options.compression_level;
     spec.shuffle = impl_->options.shuffle;
     Hid ds = CreateDataset(g, "depth", H5T_STD_U16LE, spec, file);
-    std::vector<uint32_t> frame_crc(F);
+    for (size_t f = 0; f < F; ++f) WriteChunkRow(ds.get(), f, 3, drive.depths[f].chunk, file, gname + "/depth");
     uint32_t crc = 0;
-    for (size_t f = 0; f < F; ++f) {
-      WriteRow(ds.get(), f, spec.dims, H5T_NATIVE_UINT16, depth_u16[f].data(), file, gname + "/depth");
-      frame_crc[f] = Crc32(depth_u16[f].data(), depth_u16[f].size() * 2);
-      crc = Crc32(depth_u16[f].data(), depth_u16[f].size() * 2, crc);
-    }
+    const std::vector<uint32_t> frame_crc = per_frame(drive.depths, static_cast<size_t>(H) * W * 2, &crc);
     WriteScalarAttr<uint32_t>(ds.get(), "crc32", crc, file);
     WriteScalarAttr<double>(ds.get(), "scale", kDepthScale, file);
     crcs.push_back(crc);

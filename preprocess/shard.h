@@ -14,6 +14,8 @@
 #include <string>
 #include <vector>
 
+#include "preprocess/chunk_codec.h"
+
 namespace rdvo::preprocess {
 
 // Bumped whenever the on-disk layout changes; ShardReader refuses other versions.
@@ -49,7 +51,7 @@ struct DriveMeta {
 };
 
 struct ShardWriterOptions {
-  int compression_level = 4;  // deflate level 0..9 (0 = no compression filter)
+  int compression_level = 2;  // 0..9 (0 = no compression filter): ChunkFilters in chunk_codec.h
   bool shuffle = true;        // HDF5 shuffle filter (only with compression)
   nlohmann::json config;      // preprocessing config, stored as the "config" attribute
   void Check() const;
@@ -66,6 +68,30 @@ struct ShardSummary {
   int64_t bytes = 0;
 };
 
+// One stored frame (or depth map): its HDF5 chunk through the frames/depth filter pipeline and the
+// CRC-32 of its raw bytes.
+struct EncodedFrame {
+  std::vector<uint8_t> chunk;
+  uint32_t crc32 = 0;
+};
+
+// A drive ready for ShardWriter::AddEncodedDrive: compression and checksums done, no HDF5 call made,
+// so drives and frames are encoded in worker threads while the writer holds the HDF5 lock briefly.
+struct EncodedDrive {
+  DriveMeta meta;
+  ChunkFilters filters;
+  std::vector<EncodedFrame> frames;  // RGB uint8 [H,W,3] each
+  std::vector<EncodedFrame> depths;  // uint16 metres*256 [H,W] each (empty unless meta.has_depth)
+};
+
+// rgb: continuous CV_8UC3 RGB of height x width. depth: CV_32F metres (0, negative or non-finite =
+// none), quantised to uint16 metres*256. Both thread-safe; throw std::invalid_argument on a bad type.
+EncodedFrame EncodeImage(const cv::Mat& rgb, int height, int width, const ChunkFilters& filters);
+EncodedFrame EncodeDepth(const cv::Mat& depth, int height, int width, const ChunkFilters& filters);
+// Checks meta and the counts, then encodes every frame (on this thread).
+EncodedDrive EncodeDrive(const DriveMeta& meta, const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& depths,
+                         const ChunkFilters& filters);
+
 // Writes `path` through a temporary name in the same folder; Finish() renames it into place.
 // A writer destroyed without Finish() removes its temporary file.
 class ShardWriter {
@@ -76,8 +102,11 @@ class ShardWriter {
   ShardWriter& operator=(const ShardWriter&) = delete;
 
   // images: CV_8UC3 RGB, meta.height x meta.width; depths: CV_32F metres (empty unless has_depth).
+  // (= AddEncodedDrive(EncodeDrive(meta, images, depths, the writer's filters))).
   void AddDrive(const DriveMeta& meta, const std::vector<cv::Mat>& images,
                 const std::vector<cv::Mat>& depths);
+  // drive.filters must equal the writer's compression options.
+  void AddEncodedDrive(const EncodedDrive& drive);
   // Records a planned drive that was left out (fewer keyframes than seq_len): stored in the optional
   // root attribute "skipped_drives" so that a rerun recognises the shard as complete.
   void AddSkippedDrive(const std::string& name);
@@ -118,7 +147,9 @@ class ShardReader {
   std::unique_ptr<Impl> impl_;
 };
 
-// CRC-32 (IEEE, as zlib) of a byte range, chainable through `crc`.
+// CRC-32 (IEEE, zlib's crc32) of a byte range, chainable through `crc`.
 uint32_t Crc32(const void* data, size_t size, uint32_t crc = 0);
+// The CRC-32 of A followed by B from crc(A), crc(B) and B's length (zlib's crc32_combine).
+uint32_t Crc32Combine(uint32_t crc_a, uint32_t crc_b, size_t size_b);
 
 }  // namespace rdvo::preprocess

@@ -5,6 +5,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <filesystem>
 #include <limits>
@@ -313,17 +314,51 @@ DriveSource ReadFolder(const FolderReaderOptions& options) {
   return d;
 }
 
-cv::Mat LoadFrameImage(const DriveSource& drive, const SourceFrame& frame) {
-  cv::Mat bgr = cv::imread(frame.image_path, cv::IMREAD_COLOR);
-  if (bgr.empty()) throw std::runtime_error(frame.image_path + ": cannot decode image");
-  if (bgr.cols != drive.width || bgr.rows != drive.height)
-    throw std::runtime_error(frame.image_path + ": image is " + std::to_string(bgr.cols) + "x" +
-                             std::to_string(bgr.rows) + ", the drive's other frames are " +
+namespace {
+
+bool IsPngPath(const std::string& path) {
+  std::string ext = fs::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext == ".png";
+}
+
+// The frame's pixels as cheaply as they decode: an 8-bit PNG as stored (1 channel gray, BGR or BGRA:
+// resizing before the channel conversion is exact, as INTER_AREA works per channel, and 3x cheaper for
+// gray); anything else (JPEG with its EXIF orientation, 16-bit PNG, ...) through OpenCV's colour decode.
+cv::Mat DecodeStored(const DriveSource& drive, const SourceFrame& frame) {
+  cv::Mat m;
+  if (IsPngPath(frame.image_path)) m = cv::imread(frame.image_path, cv::IMREAD_UNCHANGED);
+  if (m.empty() || m.depth() != CV_8U || (m.channels() != 1 && m.channels() != 3 && m.channels() != 4))
+    m = cv::imread(frame.image_path, cv::IMREAD_COLOR);
+  if (m.empty()) throw std::runtime_error(frame.image_path + ": cannot decode image");
+  if (m.cols != drive.width || m.rows != drive.height)
+    throw std::runtime_error(frame.image_path + ": image is " + std::to_string(m.cols) + "x" +
+                             std::to_string(m.rows) + ", the drive's other frames are " +
                              std::to_string(drive.width) + "x" + std::to_string(drive.height));
+  return m;
+}
+
+// Gray, BGR or BGRA → RGB (alpha dropped, as IMREAD_COLOR does).
+cv::Mat ToRgb(const cv::Mat& m) {
+  static constexpr int kCode[] = {0, cv::COLOR_GRAY2RGB, 0, cv::COLOR_BGR2RGB, cv::COLOR_BGRA2RGB};
   cv::Mat rgb;
-  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  cv::cvtColor(m, rgb, kCode[m.channels()]);
   return rgb;
 }
+
+}  // namespace
+
+cv::Mat LoadFrameImage(const DriveSource& drive, const SourceFrame& frame) { return ToRgb(DecodeStored(drive, frame)); }
+
+cv::Mat LoadFrameImageResized(const DriveSource& drive, const SourceFrame& frame, int width, int height) {
+  const cv::Mat stored = DecodeStored(drive, frame);
+  if (stored.cols == width && stored.rows == height) return ToRgb(stored);
+  cv::Mat resized;
+  cv::resize(stored, resized, cv::Size(width, height), 0, 0, cv::INTER_AREA);
+  return ToRgb(resized);
+}
+
+cv::Mat DecodeFrameOnly(const DriveSource& drive, const SourceFrame& frame) { return DecodeStored(drive, frame); }
 
 cv::Mat LoadFrameDepth(const DriveSource& drive, const SourceFrame& frame, int width, int height,
                        const Eigen::Matrix3d& K_out) {

@@ -62,6 +62,12 @@ DriveSource ReadFolder(const FolderReaderOptions& options);
 // Decoded image as CV_8UC3 RGB (grayscale is replicated into 3 channels), checked against the
 // drive's resolution.
 cv::Mat LoadFrameImage(const DriveSource& drive, const SourceFrame& frame);
+// The same image resized to width x height with INTER_AREA: pixel for pixel what resizing
+// LoadFrameImage's result gives, but resized before the conversion to RGB (a gray PNG is resized as one
+// channel, then replicated).
+cv::Mat LoadFrameImageResized(const DriveSource& drive, const SourceFrame& frame, int width, int height);
+// Only the decode LoadFrameImageResized starts with (its pixels as stored; for `rdvo bench preprocess`).
+cv::Mat DecodeFrameOnly(const DriveSource& drive, const SourceFrame& frame);
 // Depth at (width x height) with intrinsics K_out at that resolution (for LiDAR), CV_32F metres,
 // 0 = missing, never interpolated.
 cv::Mat LoadFrameDepth(const DriveSource& drive, const SourceFrame& frame, int width, int height,

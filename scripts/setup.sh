@@ -11,7 +11,7 @@ pkgs=(
   libtorch-dev
   libopenmpi-dev openmpi-bin
   libopencv-dev
-  libhdf5-dev
+  libhdf5-dev zlib1g-dev
   libeigen3-dev
   libgflags-dev libgoogle-glog-dev
   nlohmann-json3-dev

@@ -1,7 +1,6 @@
 # rdvo_tensorboard: TensorBoard event files (event.proto, rdvo's own subset of TensorBoard's messages,
 # compiled by protoc at build time; CRC-32C from ISA-L; PNG images through OpenCV). No torch.
 find_package(Protobuf REQUIRED)
-pkg_check_modules(ISAL REQUIRED IMPORTED_TARGET libisal)
 
 add_library(rdvo_tensorboard STATIC crc32c.cc event_writer.cc event.proto)
 # Generated as <build>/tensorboard/event.pb.{h,cc}: included as "tensorboard/event.pb.h".
