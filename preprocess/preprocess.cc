@@ -1,7 +1,6 @@
 // The preprocessing job (see preprocess.h).
 #include "preprocess/preprocess.h"
 
-#include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -15,6 +14,7 @@
 #include <functional>
 #include <future>
 #include <map>
+#include <mutex>
 #include <regex>
 #include <set>
 #include <stdexcept>
@@ -43,18 +43,6 @@ std::string FormatEta(double s) {
     std::snprintf(buf, sizeof(buf), "%dm%02ds", t / 60, t % 60);
   return buf;
 }
-
-// OpenCV runs single-threaded while this lives (cv::setNumThreads is process-wide: restored after).
-class SequentialOpenCv {
- public:
-  SequentialOpenCv() : saved_(cv::getNumThreads()) { cv::setNumThreads(0); }
-  ~SequentialOpenCv() { cv::setNumThreads(saved_); }
-  SequentialOpenCv(const SequentialOpenCv&) = delete;
-  SequentialOpenCv& operator=(const SequentialOpenCv&) = delete;
-
- private:
-  int saved_;
-};
 
 }  // namespace
 
@@ -293,9 +281,6 @@ std::string TaskManifestName(int task_index, int task_count) {
 
 PreprocessResult RunPreprocess(const PreprocessOptions& options) {
   options.Check();
-  // Frames are spread over threads here (options.jobs x options.threads), so OpenCV's own pool must not
-  // split each resize again: under TBB that made an INTER_AREA resize 5x slower (3.1 vs 0.6 ms a frame).
-  const SequentialOpenCv sequential_opencv;
   const auto t0 = Clock::now();
   const std::vector<DriveSource> drives = ListSources(options);
   if (drives.empty())

@@ -350,14 +350,21 @@ TEST(ParallelFor, RunsEveryIndexOnceAndRethrowsTheFirstError) {
     std::vector<std::atomic<int>> hits(1000);
     ParallelFor(hits.size(), threads, [&](size_t i) { ++hits[i]; });
     for (const auto& h : hits) ASSERT_EQ(h.load(), 1) << threads << " threads";
-    std::atomic<int> after{0};
-    EXPECT_THROW(ParallelFor(1000, threads,
+    std::vector<std::atomic<int>> runs(1000);
+    EXPECT_THROW(ParallelFor(runs.size(), threads,
                              [&](size_t i) {
+                               ++runs[i];
                                if (i == 10) throw std::runtime_error("frame 10");
-                               if (i > 600) ++after;
                              }),
                  std::runtime_error);
-    EXPECT_LT(after.load(), 399) << "indices kept starting after the error";  // stops early
+    int started = 0;
+    for (const auto& r : runs) {
+      ASSERT_LE(r.load(), 1);
+      started += r.load();
+    }
+    // One thread stops right at the error; with more, the others finish what they hold (how far they got
+    // before index 10 threw depends on the scheduler, so only the single-thread case is exact).
+    if (threads == 1) EXPECT_EQ(started, 11);
   }
   ParallelFor(0, 4, [](size_t) { FAIL(); });
 }
