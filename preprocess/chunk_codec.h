@@ -23,6 +23,8 @@ struct ChunkFilters {
   int compression_level = 2;
   bool shuffle = true;  // HDF5's shuffle filter before deflate (only with compression; no-op for bytes)
   void Check() const;
+  bool operator==(const ChunkFilters& o) const { return compression_level == o.compression_level && shuffle == o.shuffle; }
+  bool operator!=(const ChunkFilters& o) const { return !(*this == o); }
 };
 
 // Sets the filter pipeline on a dataset-creation property list; chunks from EncodeChunk match it.

@@ -235,9 +235,7 @@ ProcessedDrive ProcessDrive(const DriveSource& drive, const PreprocessOptions& o
   if (m.windows.empty()) return out;  // skipped by the caller: nothing to decode
   // Decode, resize and compress the kept frames on options.threads threads (each frame on its own;
   // only the encoded chunks are kept, 2-3x smaller than the pixels).
-  ChunkFilters& filters = out.drive.filters;
-  filters.compression_level = options.compression_level;
-  filters.shuffle = options.shuffle;
+  const ChunkFilters& filters = out.drive.filters = {options.compression_level, options.shuffle};
   out.drive.frames.resize(kept.size());
   if (m.has_depth) out.drive.depths.resize(kept.size());
   ParallelFor(kept.size(), options.threads, [&](size_t i) {

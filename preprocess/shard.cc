@@ -152,8 +152,7 @@ T ReadScalarAttr(hid_t obj, const std::string& name, const std::string& file, co
 struct DatasetSpec {
   std::vector<hsize_t> dims;
   std::vector<hsize_t> chunk;
-  int compression_level = 0;
-  bool shuffle = false;
+  ChunkFilters filters{0, false};
 };
 
 Hid CreateDataset(hid_t group, const std::string& name, hid_t file_type, const DatasetSpec& spec,
@@ -167,11 +166,8 @@ Hid CreateDataset(hid_t group, const std::string& name, hid_t file_type, const D
   std::vector<hsize_t> chunk = spec.chunk;
   for (auto& c : chunk) c = std::max<hsize_t>(1, c);
   CheckStatus(H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()), file, "chunk " + name);
-  ChunkFilters filters;
-  filters.compression_level = spec.compression_level;
-  filters.shuffle = spec.shuffle;
   try {
-    SetChunkFilters(dcpl.get(), filters);
+    SetChunkFilters(dcpl.get(), spec.filters);
   } catch (const std::exception& e) {
     throw std::runtime_error(file + ": " + name + ": " + e.what());
   }
@@ -325,8 +321,7 @@ void DriveMeta::Check() const {
 }
 
 void ShardWriterOptions::Check() const {
-  if (compression_level < 0 || compression_level > 9)
-    throw std::invalid_argument("compression level must be in 0..9 (got " + std::to_string(compression_level) + ")");
+  filters().Check();
 }
 
 // ================================ writer ===============================================================
@@ -416,11 +411,8 @@ EncodedDrive EncodeDrive(const DriveMeta& meta, const std::vector<cv::Mat>& imag
 
 void ShardWriter::AddDrive(const DriveMeta& meta, const std::vector<cv::Mat>& images,
                            const std::vector<cv::Mat>& depths) {
-  ChunkFilters filters;
-  filters.compression_level = impl_->options.compression_level;
-  filters.shuffle = impl_->options.shuffle;
   try {
-    AddEncodedDrive(EncodeDrive(meta, images, depths, filters));
+    AddEncodedDrive(EncodeDrive(meta, images, depths, impl_->options.filters()));
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument(impl_->path + ": " + e.what());
   }
@@ -433,8 +425,7 @@ void ShardWriter::AddEncodedDrive(const EncodedDrive& drive) {
   const std::string& file = impl_->path;
   const size_t F = static_cast<size_t>(meta.num_frames());
   const int H = meta.height, W = meta.width;
-  if (drive.filters.compression_level != impl_->options.compression_level ||
-      drive.filters.shuffle != impl_->options.shuffle)
+  if (drive.filters != impl_->options.filters())
     throw std::invalid_argument(file + ": drive " + meta.name + " was encoded with other compression options");
   if (drive.frames.size() != F) throw std::invalid_argument(file + ": drive " + meta.name + ": image count mismatch");
   if (drive.depths.size() != (meta.has_depth ? F : 0))
@@ -485,10 +476,10 @@ void ShardWriter::AddEncodedDrive(const EncodedDrive& drive) {
     DatasetSpec spec;
     spec.dims = {F, static_cast<hsize_t>(H), static_cast<hsize_t>(W), 3};
     spec.chunk = {1, static_cast<hsize_t>(H), static_cast<hsize_t>(W), 3};
-    spec.compression_level = impl_->options.compression_level;
-    spec.shuffle = impl_->options.shuffle;
+    spec.filters = impl_->options.filters();
     Hid ds = CreateDataset(g, "frames", H5T_STD_U8LE, spec, file);
-    for (size_t f = 0; f < F; ++f) WriteChunkRow(ds.get(), f, 4, drive.frames[f].chunk, file, gname + "/frames");
+    for (size_t f = 0; f < F; ++f)
+      WriteChunkRow(ds.get(), f, spec.dims.size(), drive.frames[f].chunk, file, gname + "/frames");
     uint32_t crc = 0;
     const std::vector<uint32_t> frame_crc = per_frame(drive.frames, static_cast<size_t>(H) * W * 3, &crc);
     WriteScalarAttr<uint32_t>(ds.get(), "crc32", crc, file);
@@ -500,10 +491,10 @@ void ShardWriter::AddEncodedDrive(const EncodedDrive& drive) {
     DatasetSpec spec;
     spec.dims = {F, static_cast<hsize_t>(H), static_cast<hsize_t>(W)};
     spec.chunk = {1, static_cast<hsize_t>(H), static_cast<hsize_t>(W)};
-    spec.compression_level = impl_->options.compression_level;
-    spec.shuffle = impl_->options.shuffle;
+    spec.filters = impl_->options.filters();
     Hid ds = CreateDataset(g, "depth", H5T_STD_U16LE, spec, file);
-    for (size_t f = 0; f < F; ++f) WriteChunkRow(ds.get(), f, 3, drive.depths[f].chunk, file, gname + "/depth");
+    for (size_t f = 0; f < F; ++f)
+      WriteChunkRow(ds.get(), f, spec.dims.size(), drive.depths[f].chunk, file, gname + "/depth");
     uint32_t crc = 0;
     const std::vector<uint32_t> frame_crc = per_frame(drive.depths, static_cast<size_t>(H) * W * 2, &crc);
     WriteScalarAttr<uint32_t>(ds.get(), "crc32", crc, file);

@@ -55,6 +55,7 @@ struct ShardWriterOptions {
   bool shuffle = true;        // HDF5 shuffle filter (only with compression)
   nlohmann::json config;      // preprocessing config, stored as the "config" attribute
   void Check() const;
+  ChunkFilters filters() const { return {compression_level, shuffle}; }  // of the frames and depth chunks
 };
 
 // Content summary of one written shard (for the manifest).

@@ -23,6 +23,13 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// ".PNG" -> ".png".
+std::string LowerExtension(const fs::path& p) {
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext;
+}
+
 bool AllDigits(const std::string& s) {
   return !s.empty() && std::all_of(s.begin(), s.end(), [](char c) { return c >= '0' && c <= '9'; });
 }
@@ -63,8 +70,7 @@ std::vector<std::pair<int64_t, std::string>> ListIndexedFiles(const std::string&
   std::set<int64_t> seen;
   for (const auto& e : fs::directory_iterator(dir)) {
     if (!e.is_regular_file()) continue;
-    std::string ext = e.path().extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+    const std::string ext = LowerExtension(e.path());
     if (std::find(exts.begin(), exts.end(), ext) == exts.end()) continue;
     const std::string stem = e.path().stem().string();
     if (!AllDigits(stem))
@@ -316,18 +322,12 @@ DriveSource ReadFolder(const FolderReaderOptions& options) {
 
 namespace {
 
-bool IsPngPath(const std::string& path) {
-  std::string ext = fs::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
-  return ext == ".png";
-}
-
 // The frame's pixels as cheaply as they decode: an 8-bit PNG as stored (1 channel gray, BGR or BGRA:
 // resizing before the channel conversion is exact, as INTER_AREA works per channel, and 3x cheaper for
 // gray); anything else (JPEG with its EXIF orientation, 16-bit PNG, ...) through OpenCV's colour decode.
 cv::Mat DecodeStored(const DriveSource& drive, const SourceFrame& frame) {
   cv::Mat m;
-  if (IsPngPath(frame.image_path)) m = cv::imread(frame.image_path, cv::IMREAD_UNCHANGED);
+  if (LowerExtension(frame.image_path) == ".png") m = cv::imread(frame.image_path, cv::IMREAD_UNCHANGED);
   if (m.empty() || m.depth() != CV_8U || (m.channels() != 1 && m.channels() != 3 && m.channels() != 4))
     m = cv::imread(frame.image_path, cv::IMREAD_COLOR);
   if (m.empty()) throw std::runtime_error(frame.image_path + ": cannot decode image");
