@@ -211,7 +211,7 @@ int BenchPreprocessCmd(int argc, char** argv) {
     fs::remove_all(o.out_dir);
     std::printf("preprocess %s: %lld frames -> %dx%d, %d thread(s), --compression %d\n"
                 "  decode only: %.1f frames/s\n"
-                "  full preprocess: %.1f frames/s (decode, INTER_AREA, RGB, compress, HDF5), %.1f KiB/frame stored\n"
+                "  full preprocess: %.1f frames/s (decode, INTER_AREA, compress, HDF5), %.1f KiB/frame stored\n"
                 "  ratio: %.2f\n",
                 seq.string().c_str(), static_cast<long long>(r.frames), o.width, o.height, r.threads,
                 o.compression_level, r.decode_fps, r.preprocess_fps, r.shard_bytes_per_frame / 1024.0,

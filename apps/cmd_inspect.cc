@@ -32,12 +32,12 @@ void PrintShardText(const nlohmann::json& j) {
   std::printf("  window sampling %s\n", j["window_rule"].get<std::string>().c_str());
   const bool per_frame = j["window_sampling"] == "per-frame";
   for (const auto& d : j["drives"]) {
-    std::printf("  drive %s: %lld frames (source %lld..%lld), %lld windows of %d, %dx%d\n",
+    std::printf("  drive %s: %lld frames (source %lld..%lld), %lld windows of %d, %dx%d%s\n",
                 d["name"].get<std::string>().c_str(), static_cast<long long>(d["frames"].get<int64_t>()),
                 static_cast<long long>(d["source_index_first"].get<int64_t>()),
                 static_cast<long long>(d["source_index_last"].get<int64_t>()),
                 static_cast<long long>(d["windows"].get<int64_t>()), d["seq_len"].get<int>(), d["width"].get<int>(),
-                d["height"].get<int>());
+                d["height"].get<int>(), d["channels"] == 1 ? ", gray (stored as 1 channel)" : "");
     const auto& K = d["K"];
     std::printf("    K: fx %.4f fy %.4f cx %.4f cy %.4f\n", K[0][0].get<double>(), K[1][1].get<double>(),
                 K[0][2].get<double>(), K[1][2].get<double>());

@@ -24,6 +24,7 @@
 #include "eval/metric_scale.h"
 #include "geometry/pose_io.h"
 #include "geometry/se3.h"
+#include "preprocess/area_resize.h"
 #include "preprocess/shard.h"
 
 namespace rdvo::eval {
@@ -231,11 +232,8 @@ cv::Mat ReadRgbImage(const std::string& path) {
 
 torch::Tensor FrameToTensor(const cv::Mat& rgb, int height, int width) {
   if (rgb.empty() || rgb.type() != CV_8UC3) throw std::invalid_argument("FrameToTensor: expected a CV_8UC3 image");
-  cv::Mat resized;
-  if (rgb.rows != height || rgb.cols != width)
-    cv::resize(rgb, resized, cv::Size(width, height), 0, 0, cv::INTER_AREA);
-  else
-    resized = rgb;
+  // INTER_AREA, pixel for pixel the resize `rdvo preprocess` does (preprocess/area_resize.h).
+  const cv::Mat resized = rgb.rows != height || rgb.cols != width ? preprocess::ResizeArea(rgb, width, height) : rgb;
   cv::Mat f;
   resized.convertTo(f, CV_32FC3, 1.0 / 255.0);
   return torch::from_blob(f.data, {height, width, 3}, torch::kFloat32).permute({2, 0, 1}).unsqueeze(0).clone();

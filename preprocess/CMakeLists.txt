@@ -15,6 +15,10 @@ target_compile_definitions(rdvo_preprocess PUBLIC ${HDF5_C_DEFINITIONS} ${HDF5_D
 target_link_libraries(rdvo_preprocess PUBLIC rdvo_geometry ${OpenCV_LIBS} ${RDVO_HDF5_LIBS}
   nlohmann_json::nlohmann_json PkgConfig::LIBZIP PkgConfig::ISAL ZLIB::ZLIB)
 
+# area_resize.cc must round exactly as OpenCV's INTER_AREA (separate multiply and add): no FMA
+# contraction even when a user builds with -march=native. Without the torch PCH, whose flags would differ.
+set_source_files_properties(area_resize.cc PROPERTIES COMPILE_OPTIONS "-ffp-contract=off" SKIP_PRECOMPILE_HEADERS ON)
+
 file(GLOB RDVO_PREPROCESS_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
 list(FILTER RDVO_PREPROCESS_TESTS EXCLUDE REGEX ".*/file_lock_test\\.cc$")  # registered below
 foreach(test_src ${RDVO_PREPROCESS_TESTS})

@@ -64,6 +64,7 @@ nlohmann::json InspectShard(const std::string& path, bool verify) {
     jd["seq_len"] = m.seq_len;
     jd["height"] = m.height;
     jd["width"] = m.width;
+    jd["channels"] = m.channels;  // stored: 1 for a gray source (read back as RGB)
     jd["K"] = {{m.K(0, 0), m.K(0, 1), m.K(0, 2)}, {m.K(1, 0), m.K(1, 1), m.K(1, 2)}, {m.K(2, 0), m.K(2, 1), m.K(2, 2)}};
     jd["has_poses"] = m.has_poses;
     jd["has_depth"] = m.has_depth;
@@ -97,7 +98,7 @@ nlohmann::json InspectShard(const std::string& path, bool verify) {
     }
     frames += m.num_frames();
     windows += static_cast<int64_t>(m.windows.size());
-    raw_bytes += m.num_frames() * m.height * m.width * 3;
+    raw_bytes += m.num_frames() * m.height * m.width * m.channels;
     drives.push_back(jd);
   }
   j["drives"] = drives;

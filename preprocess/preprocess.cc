@@ -235,18 +235,35 @@ ProcessedDrive ProcessDrive(const DriveSource& drive, const PreprocessOptions& o
   if (m.windows.empty()) return out;  // skipped by the caller: nothing to decode
   // Decode, resize and compress the kept frames on options.threads threads (each frame on its own;
   // only the encoded chunks are kept, 2-3x smaller than the pixels).
+  // A gray drive (8-bit one-channel PNGs) is stored as one channel: a third of the bytes to compress and
+  // store; ShardReader::ReadImage replicates it to RGB. Should a later frame of it turn out to be colour,
+  // the whole drive is encoded again as RGB.
   const ChunkFilters& filters = out.drive.filters = {options.compression_level, options.shuffle};
   out.drive.frames.resize(kept.size());
   if (m.has_depth) out.drive.depths.resize(kept.size());
-  ParallelFor(kept.size(), options.threads, [&](size_t i) {
-    const SourceFrame& f = drive.frames[kept[i]];
-    try {
-      out.drive.frames[i] = EncodeImage(LoadFrameImageResized(drive, f, W, H), H, W, filters);
-      if (m.has_depth) out.drive.depths[i] = EncodeDepth(LoadFrameDepth(drive, f, W, H, K_out), H, W, filters);
-    } catch (const std::invalid_argument& e) {
-      throw std::runtime_error(f.image_path + ": " + e.what());
-    }
-  });
+  std::atomic<bool> colour_frame{false};
+  auto encode = [&](bool keep_gray) {
+    ParallelFor(kept.size(), options.threads, [&](size_t i) {
+      const SourceFrame& f = drive.frames[kept[i]];
+      try {
+        const cv::Mat image = LoadFrameImageResized(drive, f, W, H, keep_gray);
+        if (keep_gray && image.channels() != 1) {
+          colour_frame = true;
+          return;
+        }
+        out.drive.frames[i] = EncodeImage(image, H, W, filters);
+        if (m.has_depth) out.drive.depths[i] = EncodeDepth(LoadFrameDepth(drive, f, W, H, K_out), H, W, filters);
+      } catch (const std::invalid_argument& e) {
+        throw std::runtime_error(f.image_path + ": " + e.what());
+      }
+    });
+  };
+  m.channels = drive.gray ? 1 : 3;
+  encode(drive.gray);
+  if (colour_frame) {
+    m.channels = 3;
+    encode(false);
+  }
   return out;
 }
 
@@ -383,8 +400,8 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
     wo.compression_level = options.compression_level;
     wo.shuffle = options.shuffle;
     wo.config = config;
-    ShardWriter writer(shard_path.string(), wo);
-    // Decode/resize up to `jobs` drives in parallel; write them in order.
+    // Decode/resize up to `jobs` drives in parallel; write them in order. The first drives start before
+    // the shard file is created (ProcessDrive makes no HDF5 call), so its creation overlaps them.
     std::deque<std::future<ProcessedDrive>> inflight;
     size_t next = 0;
     auto launch = [&] {
@@ -392,6 +409,7 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
       inflight.push_back(std::async(std::launch::async, [d, &options] { return ProcessDrive(*d, options); }));
     };
     while (next < plan->drive_indices.size() && static_cast<int>(inflight.size()) < options.jobs) launch();
+    ShardWriter writer(shard_path.string(), wo);
     while (!inflight.empty()) {
       ProcessedDrive pd = inflight.front().get();
       inflight.pop_front();

@@ -72,6 +72,7 @@ TEST_P(KittiOdomSeq, FolderReaderKeyframesWindowsPixelsAndK) {
   EXPECT_GT(expect.size(), 12u);
   EXPECT_EQ(static_cast<int64_t>(m.windows.size()), m.num_frames() - 9);
   EXPECT_EQ(m.name, GetParam() + "/image_l");
+  EXPECT_EQ(m.channels, 1);  // gray PNGs: stored as one channel (shard format 2)
   // Pixels: cv::imread (grayscale -> 3 equal channels) + INTER_AREA resize, RGB order.
   const cv::Mat first = cv::imread((seq / "image_l" / "000000.png").string(), cv::IMREAD_COLOR);
   for (int64_t f : {int64_t{0}, m.num_frames() / 2, m.num_frames() - 1}) {
@@ -341,6 +342,91 @@ TEST(LoadFrameImageResized, EqualsDecodingInColourThenResizing) {
       ASSERT_EQ(fast.type(), CV_8UC3);
       ASSERT_EQ(fast.size(), out);
       EXPECT_EQ(cv::norm(fast, ResizeImage(reference, out.width, out.height), cv::NORM_INF), 0);
+    }
+  }
+}
+
+// The drive's size comes from the first PNG's IHDR chunk, not a decode: a first frame whose pixel data is
+// damaged still lists with its size (and fails when decoded, naming it); a damaged IHDR is decoded instead,
+// which names the frame.
+TEST(ReadFolder, ProbesThePngSizeFromItsHeader) {
+  testing::TempDir tmp("probe");
+  fs::create_directories(tmp / "images");
+  cv::Mat gray(61, 203, CV_8UC1);
+  cv::randu(gray, 0, 255);
+  const fs::path png = tmp / "images" / "000000.png";
+  ASSERT_TRUE(cv::imwrite(png.string(), gray));
+  std::ofstream(tmp / "calib.txt") << "100 100 101 30\n";
+  FolderReaderOptions o;
+  o.images = (tmp / "images").string();
+  o.calib = (tmp / "calib.txt").string();
+  {
+    std::fstream io(png, std::ios::in | std::ios::out | std::ios::binary);
+    io.seekp(static_cast<std::streamoff>(fs::file_size(png)) - 40);
+    io << "damaged pixel data damaged pixel data!!";
+  }
+  const DriveSource d = ReadFolder(o);
+  EXPECT_EQ(d.width, 203);
+  EXPECT_EQ(d.height, 61);
+  ASSERT_EQ(d.frames.size(), 1u);
+  try {
+    LoadFrameImage(d, d.frames[0]);
+    ADD_FAILURE() << "a damaged PNG decoded";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find(png.string() + ": cannot decode image"), std::string::npos) << e.what();
+  }
+  {
+    std::fstream io(png, std::ios::in | std::ios::out | std::ios::binary);
+    io.seekp(17);  // inside IHDR's width: its CRC no longer matches
+    io.put('\x7f');
+  }
+  try {
+    ReadFolder(o);
+    ADD_FAILURE() << "a PNG with a damaged IHDR was listed";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find(png.string() + ": cannot decode image"), std::string::npos) << e.what();
+  }
+}
+
+// A drive is stored as one channel only when its frames are gray: a colour frame after a gray first
+// frame makes the whole drive RGB (the gray frames replicated), pixel for pixel the plain decode + resize.
+TEST(ProcessDrive, GrayDriveWithAColourFrameIsStoredAsRgb) {
+  testing::TempDir tmp("mixed");
+  fs::create_directories(tmp / "images");
+  std::vector<cv::Mat> written;
+  for (int i = 0; i < 4; ++i) {
+    cv::Mat m(60, 200, i == 2 ? CV_8UC3 : CV_8UC1);
+    cv::randu(m, 0, 255);
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06d.png", i);
+    ASSERT_TRUE(cv::imwrite((tmp / "images" / name).string(), m));
+    written.push_back(m);
+  }
+  std::ofstream(tmp / "calib.txt") << "100 100 99.5 29.5\n";
+  for (const bool colour : {false, true}) {
+    SCOPED_TRACE(colour ? "one colour frame" : "all gray");
+    if (!colour) fs::remove(tmp / "images" / "000002.png");
+    else ASSERT_TRUE(cv::imwrite((tmp / "images" / "000002.png").string(), written[2]));
+    PreprocessOptions o;
+    o.folder.images = (tmp / "images").string();
+    o.folder.calib = (tmp / "calib.txt").string();
+    o.out_dir = (tmp / (colour ? "out_colour" : "out_gray")).string();
+    o.progress = false;
+    o.min_flow_px = 0;
+    o.seq_len = 2;
+    o.width = 64;
+    o.height = 20;
+    const PreprocessResult r = RunPreprocess(o);
+    ShardReader reader(r.manifest.shards.at(0).path);
+    const DriveMeta& m = reader.drives().at(0);
+    EXPECT_EQ(m.channels, colour ? 3 : 1);
+    for (int64_t f = 0; f < m.num_frames(); ++f) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "%06d.png", static_cast<int>(m.source_index[f]));
+      cv::Mat bgr = cv::imread((tmp / "images" / name).string(), cv::IMREAD_COLOR), small, rgb;
+      cv::resize(bgr, small, cv::Size(64, 20), 0, 0, cv::INTER_AREA);
+      cv::cvtColor(small, rgb, cv::COLOR_BGR2RGB);
+      EXPECT_EQ(cv::norm(reader.ReadImage(0, f), rgb, cv::NORM_INF), 0) << f;
     }
   }
 }

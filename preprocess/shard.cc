@@ -4,6 +4,7 @@
 #include "common/atomic_file.h"
 #include "preprocess/hdf5_access.h"
 #include <hdf5.h>
+#include <opencv2/imgproc.hpp>
 #include <unistd.h>
 #include <zlib.h>
 
@@ -308,6 +309,7 @@ void DriveMeta::Check() const {
   };
   if (name.empty()) fail("empty name");
   if (height <= 0 || width <= 0) fail("bad resolution");
+  if (channels != 1 && channels != 3) fail("channels must be 1 or 3");
   if (T_world_cam.size() != F || source_files.size() != F || timestamps.size() != F)
     fail("per-frame arrays differ in length");
   if (seq_len < 1) fail("seq_len must be >= 1");
@@ -366,12 +368,13 @@ ShardWriter::~ShardWriter() {
   }
 }
 
-EncodedFrame EncodeImage(const cv::Mat& rgb, int height, int width, const ChunkFilters& filters) {
-  if (rgb.type() != CV_8UC3 || rgb.rows != height || rgb.cols != width || !rgb.isContinuous())
-    throw std::invalid_argument("image is not continuous CV_8UC3 " + std::to_string(width) + "x" +
+EncodedFrame EncodeImage(const cv::Mat& image, int height, int width, const ChunkFilters& filters) {
+  if ((image.type() != CV_8UC3 && image.type() != CV_8UC1) || image.rows != height || image.cols != width ||
+      !image.isContinuous())
+    throw std::invalid_argument("image is not continuous CV_8UC3 or CV_8UC1 " + std::to_string(width) + "x" +
                                 std::to_string(height));
-  const size_t bytes = static_cast<size_t>(height) * width * 3;
-  return {EncodeChunk(rgb.data, bytes, 1, filters), Crc32(rgb.data, bytes)};
+  const size_t bytes = static_cast<size_t>(height) * width * image.channels();
+  return {EncodeChunk(image.data, bytes, 1, filters), Crc32(image.data, bytes), bytes};
 }
 
 EncodedFrame EncodeDepth(const cv::Mat& depth, int height, int width, const ChunkFilters& filters) {
@@ -387,7 +390,7 @@ EncodedFrame EncodeDepth(const cv::Mat& depth, int height, int width, const Chun
     }
   }
   const size_t bytes = q.size() * sizeof(uint16_t);
-  return {EncodeChunk(q.data(), bytes, sizeof(uint16_t), filters), Crc32(q.data(), bytes)};
+  return {EncodeChunk(q.data(), bytes, sizeof(uint16_t), filters), Crc32(q.data(), bytes), bytes};
 }
 
 EncodedDrive EncodeDrive(const DriveMeta& meta, const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& depths,
@@ -400,7 +403,12 @@ EncodedDrive EncodeDrive(const DriveMeta& meta, const std::vector<cv::Mat>& imag
   out.meta = meta;
   out.filters = filters;
   try {
-    for (const auto& im : images) out.frames.push_back(EncodeImage(im, meta.height, meta.width, filters));
+    for (const auto& im : images) {
+      if (im.channels() != meta.channels)
+        throw std::invalid_argument("an image has " + std::to_string(im.channels()) + " channels, the drive " +
+                                    std::to_string(meta.channels));
+      out.frames.push_back(EncodeImage(im, meta.height, meta.width, filters));
+    }
     if (meta.has_depth)
       for (const auto& d : depths) out.depths.push_back(EncodeDepth(d, meta.height, meta.width, filters));
   } catch (const std::invalid_argument& e) {
@@ -424,12 +432,20 @@ void ShardWriter::AddEncodedDrive(const EncodedDrive& drive) {
   meta.Check();
   const std::string& file = impl_->path;
   const size_t F = static_cast<size_t>(meta.num_frames());
-  const int H = meta.height, W = meta.width;
+  const int H = meta.height, W = meta.width, C = meta.channels;
   if (drive.filters != impl_->options.filters())
     throw std::invalid_argument(file + ": drive " + meta.name + " was encoded with other compression options");
   if (drive.frames.size() != F) throw std::invalid_argument(file + ": drive " + meta.name + ": image count mismatch");
   if (drive.depths.size() != (meta.has_depth ? F : 0))
     throw std::invalid_argument(file + ": drive " + meta.name + ": depth count mismatch");
+  const size_t image_bytes = static_cast<size_t>(H) * W * C, depth_bytes = static_cast<size_t>(H) * W * 2;
+  for (const auto& e : drive.frames)
+    if (e.raw_bytes != image_bytes)
+      throw std::invalid_argument(file + ": drive " + meta.name + ": an encoded image of " +
+                                  std::to_string(e.raw_bytes) + " bytes, the drive's are " + std::to_string(image_bytes));
+  for (const auto& e : drive.depths)
+    if (e.raw_bytes != depth_bytes)
+      throw std::invalid_argument(file + ": drive " + meta.name + ": an encoded depth map of the wrong size");
   std::vector<double> K(9), T(F * 16), ts(meta.timestamps);
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) K[r * 3 + c] = meta.K(r, c);
@@ -474,14 +490,14 @@ void ShardWriter::AddEncodedDrive(const EncodedDrive& drive) {
   // frames
   {
     DatasetSpec spec;
-    spec.dims = {F, static_cast<hsize_t>(H), static_cast<hsize_t>(W), 3};
-    spec.chunk = {1, static_cast<hsize_t>(H), static_cast<hsize_t>(W), 3};
+    spec.dims = {F, static_cast<hsize_t>(H), static_cast<hsize_t>(W), static_cast<hsize_t>(C)};
+    spec.chunk = {1, static_cast<hsize_t>(H), static_cast<hsize_t>(W), static_cast<hsize_t>(C)};
     spec.filters = impl_->options.filters();
     Hid ds = CreateDataset(g, "frames", H5T_STD_U8LE, spec, file);
     for (size_t f = 0; f < F; ++f)
       WriteChunkRow(ds.get(), f, spec.dims.size(), drive.frames[f].chunk, file, gname + "/frames");
     uint32_t crc = 0;
-    const std::vector<uint32_t> frame_crc = per_frame(drive.frames, static_cast<size_t>(H) * W * 3, &crc);
+    const std::vector<uint32_t> frame_crc = per_frame(drive.frames, image_bytes, &crc);
     WriteScalarAttr<uint32_t>(ds.get(), "crc32", crc, file);
     WriteScalarAttr<int32_t>(ds.get(), "compression_level", impl_->options.compression_level, file);
     crcs.push_back(crc);
@@ -496,7 +512,7 @@ void ShardWriter::AddEncodedDrive(const EncodedDrive& drive) {
     for (size_t f = 0; f < F; ++f)
       WriteChunkRow(ds.get(), f, spec.dims.size(), drive.depths[f].chunk, file, gname + "/depth");
     uint32_t crc = 0;
-    const std::vector<uint32_t> frame_crc = per_frame(drive.depths, static_cast<size_t>(H) * W * 2, &crc);
+    const std::vector<uint32_t> frame_crc = per_frame(drive.depths, depth_bytes, &crc);
     WriteScalarAttr<uint32_t>(ds.get(), "crc32", crc, file);
     WriteScalarAttr<double>(ds.get(), "scale", kDepthScale, file);
     crcs.push_back(crc);
@@ -595,10 +611,10 @@ ShardReader::ShardReader(const std::string& path, bool verify_checksums) : impl_
   impl_->file = Hid(file);
   hid_t root = impl_->file.get();
   impl_->format_version = ReadScalarAttr<int32_t>(root, "format_version", path, "/");
-  if (impl_->format_version != kShardFormatVersion)
+  if (impl_->format_version < kOldestReadableShardFormatVersion || impl_->format_version > kShardFormatVersion)
     throw std::runtime_error(path + ": shard format version " + std::to_string(impl_->format_version) +
-                             ", this rdvo reads version " + std::to_string(kShardFormatVersion) +
-                             " (re-run rdvo preprocess)");
+                             ", this rdvo reads versions " + std::to_string(kOldestReadableShardFormatVersion) +
+                             " to " + std::to_string(kShardFormatVersion) + " (re-run rdvo preprocess)");
   impl_->version = ReadStringAttr(root, "rdvo_version", path, "/");
   const std::string config = ReadStringAttr(root, "config", path, "/");
   try {
@@ -646,9 +662,11 @@ ShardReader::ShardReader(const std::string& path, bool verify_checksums) : impl_
     {
       Hid ds = OpenDataset(g, "frames", path, where);
       const auto dims = DatasetDims(ds.get(), path, where + "/frames");
+      // Version 1 stored every drive as RGB; from version 2 a gray drive has one channel.
       if (dims.size() != 4 || dims[1] != static_cast<hsize_t>(m.height) || dims[2] != static_cast<hsize_t>(m.width) ||
-          dims[3] != 3)
+          (dims[3] != 3 && (dims[3] != 1 || impl_->format_version < 2)))
         throw std::runtime_error(path + ": dataset " + where + "/frames has an unexpected shape");
+      m.channels = static_cast<int>(dims[3]);
       crcs.push_back(ReadScalarAttr<uint32_t>(ds.get(), "crc32", path, where + "/frames"));
       impl_->compression_level = ReadScalarAttr<int32_t>(ds.get(), "compression_level", path, where + "/frames");
     }
@@ -755,17 +773,21 @@ cv::Mat ShardReader::ReadImage(size_t drive, int64_t frame) const {
   const DriveMeta& m = impl_->drives[drive];
   if (frame < 0 || frame >= m.num_frames())
     throw std::out_of_range(impl_->path + ": frame " + std::to_string(frame) + " out of range in drive " + m.name);
-  cv::Mat image(m.height, m.width, CV_8UC3);
+  cv::Mat image(m.height, m.width, CV_8UC(m.channels));
   const std::string what = "/" + DriveGroupName(drive) + "/frames";
   {
     std::lock_guard<std::mutex> lock(Hdf5Mutex());
     Hid ds = Check(H5Dopen2(impl_->file.get(), what.c_str(), H5P_DEFAULT), impl_->path, "open dataset " + what);
-    ReadRow(ds.get(), frame, {0, static_cast<hsize_t>(m.height), static_cast<hsize_t>(m.width), 3}, H5T_NATIVE_UINT8,
-            image.data, impl_->path, "dataset " + what + " frame " + std::to_string(frame));
+    ReadRow(ds.get(), frame,
+            {0, static_cast<hsize_t>(m.height), static_cast<hsize_t>(m.width), static_cast<hsize_t>(m.channels)},
+            H5T_NATIVE_UINT8, image.data, impl_->path, "dataset " + what + " frame " + std::to_string(frame));
   }
-  if (impl_->verify && Crc32(image.data, image.total() * 3) != impl_->frame_crc[drive][frame])
+  if (impl_->verify && Crc32(image.data, image.total() * m.channels) != impl_->frame_crc[drive][frame])
     throw std::runtime_error(impl_->path + ": checksum mismatch in dataset " + what + " frame " + std::to_string(frame));
-  return image;
+  if (m.channels == 3) return image;
+  cv::Mat rgb;
+  cv::cvtColor(image, rgb, cv::COLOR_GRAY2RGB);
+  return rgb;
 }
 
 cv::Mat ShardReader::ReadDepth(size_t drive, int64_t frame) const {

@@ -18,8 +18,10 @@
 
 namespace rdvo::preprocess {
 
-// Bumped whenever the on-disk layout changes; ShardReader refuses other versions.
-constexpr int kShardFormatVersion = 1;
+// Bumped whenever the on-disk layout changes; ShardReader reads this version and the older ones it lists
+// (docs/shard_format.md): 2 stores gray drives as one channel, 1 stored every drive as RGB.
+constexpr int kShardFormatVersion = 2;
+constexpr int kOldestReadableShardFormatVersion = 1;
 // Depth is stored as uint16 metres * kDepthScale (0 = no value), as rdvo's depth PNGs.
 constexpr double kDepthScale = 256.0;
 
@@ -36,6 +38,7 @@ std::mutex& Hdf5Mutex();
 struct DriveMeta {
   std::string name;
   int height = 0, width = 0;
+  int channels = 3;  // of the stored frames: 3 (RGB) or 1 (a gray source; ShardReader::ReadImage replicates it)
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();  // at stored resolution
   std::vector<Eigen::Matrix4d> T_world_cam;          // one per stored frame (NaN if !has_poses)
   std::vector<int64_t> source_index;                 // frame index in the source sequence
@@ -70,10 +73,11 @@ struct ShardSummary {
 };
 
 // One stored frame (or depth map): its HDF5 chunk through the frames/depth filter pipeline and the
-// CRC-32 of its raw bytes.
+// CRC-32 and size of its raw bytes.
 struct EncodedFrame {
   std::vector<uint8_t> chunk;
   uint32_t crc32 = 0;
+  size_t raw_bytes = 0;  // H*W*channels (image) or H*W*2 (depth): checked against the drive by the writer
 };
 
 // A drive ready for ShardWriter::AddEncodedDrive: compression and checksums done, no HDF5 call made,
@@ -81,13 +85,14 @@ struct EncodedFrame {
 struct EncodedDrive {
   DriveMeta meta;
   ChunkFilters filters;
-  std::vector<EncodedFrame> frames;  // RGB uint8 [H,W,3] each
+  std::vector<EncodedFrame> frames;  // uint8 [H,W,meta.channels] each: RGB, or gray for a gray drive
   std::vector<EncodedFrame> depths;  // uint16 metres*256 [H,W] each (empty unless meta.has_depth)
 };
 
-// rgb: continuous CV_8UC3 RGB of height x width. depth: CV_32F metres (0, negative or non-finite =
-// none), quantised to uint16 metres*256. Both thread-safe; throw std::invalid_argument on a bad type.
-EncodedFrame EncodeImage(const cv::Mat& rgb, int height, int width, const ChunkFilters& filters);
+// image: continuous CV_8UC3 RGB or CV_8UC1 gray of height x width. depth: CV_32F metres (0, negative or
+// non-finite = none), quantised to uint16 metres*256. Both thread-safe; throw std::invalid_argument on a
+// bad type.
+EncodedFrame EncodeImage(const cv::Mat& image, int height, int width, const ChunkFilters& filters);
 EncodedFrame EncodeDepth(const cv::Mat& depth, int height, int width, const ChunkFilters& filters);
 // Checks meta and the counts, then encodes every frame (on this thread).
 EncodedDrive EncodeDrive(const DriveMeta& meta, const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& depths,
@@ -135,7 +140,7 @@ class ShardReader {
   int format_version() const;
   int compression_level() const;                // of the frames dataset (0 = none)
 
-  cv::Mat ReadImage(size_t drive, int64_t frame) const;  // CV_8UC3, RGB channel order
+  cv::Mat ReadImage(size_t drive, int64_t frame) const;  // CV_8UC3, RGB channel order (gray: 3 equal channels)
   cv::Mat ReadDepth(size_t drive, int64_t frame) const;  // CV_32F metres, 0 = missing; empty if !has_depth
 
   // Reads every dataset and checks all checksums; throws naming file and dataset on the first error.

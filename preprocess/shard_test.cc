@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 #include <hdf5.h>
+#include <opencv2/core.hpp>
 
 #include <filesystem>
 #include <functional>
@@ -271,6 +272,106 @@ TEST(Shard, CorruptAttributesAndShapesAreRefused) {
                          "dataset /drive_0000/source_files does not hold one name per frame (3)");
   }
   EXPECT_NO_THROW(ShardReader(good).VerifyAll());
+}
+
+// Format 2: a gray drive is stored as one channel (dims [F, H, W, 1], its CRCs over those bytes) and read
+// back as RGB with three equal channels; an RGB drive beside it in the same shard is unchanged.
+TEST(Shard, GrayDriveIsStoredAsOneChannelAndReadAsRgb) {
+  testing::TempDir tmp("shard");
+  const std::string path = (tmp / "gray.h5").string();
+  Drive gray = MakeDrive("gray", 4, 10, 14, 2, 11, true);
+  gray.meta.channels = 1;
+  for (cv::Mat& im : gray.images) cv::extractChannel(im.clone(), im, 1);
+  const Drive rgb = MakeDrive("rgb", 3, 10, 14, 2, 12, false);
+  ShardSummary summary;
+  {
+    ShardWriter w(path, ShardWriterOptions{});
+    w.AddDrive(gray.meta, gray.images, gray.depths);
+    w.AddDrive(rgb.meta, rgb.images, rgb.depths);
+    summary = w.Finish();
+  }
+  ShardReader r(path);
+  EXPECT_EQ(r.ContentChecksum(), summary.checksum);
+  ASSERT_EQ(r.drives().size(), 2u);
+  EXPECT_EQ(r.drives()[0].channels, 1);
+  EXPECT_EQ(r.drives()[1].channels, 3);
+  for (int f = 0; f < 4; ++f) {
+    const cv::Mat im = r.ReadImage(0, f);
+    ASSERT_EQ(im.type(), CV_8UC3);
+    std::vector<cv::Mat> planes;
+    cv::split(im, planes);
+    for (const cv::Mat& p : planes) EXPECT_EQ(cv::norm(p, gray.images[f], cv::NORM_INF), 0) << f;
+    EXPECT_EQ(cv::norm(r.ReadDepth(0, f), gray.depths[f], cv::NORM_INF), 0) << f;
+  }
+  EXPECT_EQ(cv::norm(r.ReadImage(1, 2), rgb.images[2], cv::NORM_INF), 0);
+  EXPECT_NO_THROW(r.VerifyAll());
+  {
+    const hid_t fapl = Hdf5FileAccess(Hdf5Access::kRead, path);
+    const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, fapl);
+    H5Pclose(fapl);
+    ASSERT_GE(file, 0);
+    const hid_t ds = H5Dopen2(file, "drive_0000/frames", H5P_DEFAULT);
+    const hid_t space = H5Dget_space(ds);
+    hsize_t dims[4] = {};
+    ASSERT_EQ(H5Sget_simple_extent_ndims(space), 4);
+    H5Sget_simple_extent_dims(space, dims, nullptr);
+    EXPECT_EQ(dims[3], 1u);
+    H5Sclose(space);
+    H5Dclose(ds);
+    H5Fclose(file);
+  }
+  // The images must match the drive's channel count.
+  Drive wrong = MakeDrive("wrong", 3, 10, 14, 2, 13, false);
+  wrong.meta.channels = 1;
+  ShardWriter w((tmp / "wrong.h5").string(), ShardWriterOptions{});
+  testing::ExpectError([&] { w.AddDrive(wrong.meta, wrong.images, wrong.depths); },
+                       "drive wrong: an image has 3 channels, the drive 1");
+  wrong.meta.channels = 2;
+  EXPECT_THROW(w.AddDrive(wrong.meta, wrong.images, wrong.depths), std::invalid_argument);
+  // Frames encoded as RGB handed over as a gray drive: refused before anything is written.
+  wrong.meta.channels = 3;
+  EncodedDrive encoded = EncodeDrive(wrong.meta, wrong.images, wrong.depths, ShardWriterOptions{}.filters());
+  encoded.meta.channels = 1;
+  testing::ExpectError([&] { w.AddEncodedDrive(encoded); }, "drive wrong: an encoded image of 420 bytes, the drive's are 140");
+}
+
+// Format 1 shards (every drive RGB) are still read; a one-channel drive in a format 1 shard and a format
+// newer than this rdvo are refused.
+TEST(Shard, ReadsFormatOneAndRefusesNewerOrMismatchedShapes) {
+  testing::TempDir tmp("shard");
+  const Drive rgb = MakeDrive("rgb", 3, 8, 12, 2, 21, false);
+  Drive gray = MakeDrive("gray", 3, 8, 12, 2, 22, false);
+  gray.meta.channels = 1;
+  for (cv::Mat& im : gray.images) cv::extractChannel(im.clone(), im, 0);
+  auto write = [&](const std::string& name, const Drive& d, int32_t version) {
+    const std::string path = (tmp / name).string();
+    {
+      ShardWriter w(path, ShardWriterOptions{});
+      w.AddDrive(d.meta, d.images, d.depths);
+      w.Finish();
+    }
+    const hid_t fapl = Hdf5FileAccess(Hdf5Access::kWrite, path);
+    const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, fapl);
+    H5Pclose(fapl);
+    EXPECT_GE(file, 0);
+    const hid_t a = H5Aopen(file, "format_version", H5P_DEFAULT);
+    EXPECT_GE(H5Awrite(a, H5T_NATIVE_INT32, &version), 0);
+    H5Aclose(a);
+    H5Fclose(file);
+    return path;
+  };
+  const std::string v1 = write("v1.h5", rgb, 1);
+  ShardReader r(v1);
+  EXPECT_EQ(r.format_version(), 1);
+  EXPECT_EQ(r.drives()[0].channels, 3);
+  EXPECT_EQ(cv::norm(r.ReadImage(0, 1), rgb.images[1], cv::NORM_INF), 0);
+  EXPECT_NO_THROW(r.VerifyAll());
+  const std::string v1_gray = write("v1_gray.h5", gray, 1);
+  testing::ExpectError([&] { ShardReader bad(v1_gray); }, v1_gray + ": dataset /drive_0000/frames has an unexpected shape");
+  const std::string v3 = write("v3.h5", rgb, kShardFormatVersion + 1);
+  testing::ExpectError([&] { ShardReader bad(v3); },
+                       v3 + ": shard format version " + std::to_string(kShardFormatVersion + 1) +
+                           ", this rdvo reads versions 1 to " + std::to_string(kShardFormatVersion));
 }
 
 TEST(Shard, ManifestUsesRelativePathsAndRefusesEscapes) {

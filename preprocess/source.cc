@@ -4,10 +4,14 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <zlib.h>
+
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <map>
 #include <set>
@@ -15,6 +19,7 @@
 
 #include "geometry/pose_io.h"
 #include "geometry/se3_eigen.h"
+#include "preprocess/area_resize.h"
 #include "preprocess/calib.h"
 #include "preprocess/kitti_raw.h"
 
@@ -38,17 +43,48 @@ std::string Relative(const fs::path& p, const fs::path& root) {
   return fs::path(p).lexically_normal().lexically_relative(fs::path(root).lexically_normal()).string();
 }
 
+// A PNG's size and whether it is 8-bit gray, from its IHDR chunk (signature, length 13, type and CRC
+// checked), without decoding it: the probe of a drive's first frame used to decode the whole image (3 ms
+// of a KITTI drive's fixed cost). False when the file does not start with a valid IHDR (the caller then
+// decodes it, which names the error).
+bool PngHeader(const std::string& path, int* width, int* height, bool* gray8) {
+  unsigned char b[33];
+  std::ifstream in(path, std::ios::binary);
+  if (!in.read(reinterpret_cast<char*>(b), sizeof(b))) return false;
+  static const unsigned char kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  auto be32 = [&](int at) {
+    return (uint32_t{b[at]} << 24) | (uint32_t{b[at + 1]} << 16) | (uint32_t{b[at + 2]} << 8) | uint32_t{b[at + 3]};
+  };
+  if (std::memcmp(b, kSignature, 8) != 0 || be32(8) != 13 || std::memcmp(b + 12, "IHDR", 4) != 0) return false;
+  if (crc32(crc32(0L, Z_NULL, 0), b + 12, 17) != be32(29)) return false;
+  const uint32_t w = be32(16), h = be32(20);
+  if (w == 0 || h == 0 || w > (1u << 30) || h > (1u << 30)) return false;
+  *width = static_cast<int>(w);
+  *height = static_cast<int>(h);
+  *gray8 = b[24] == 8 && b[25] == 0;  // bit depth 8, colour type 0 (gray, no alpha)
+  return true;
+}
+
 void ProbeSize(DriveSource* drive) {
   if (drive->frames.empty()) return;
   const std::string& path = drive->frames.front().image_path;
-  const cv::Mat im = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (im.empty()) throw std::runtime_error(path + ": cannot decode image");
-  if (drive->width > 0 && (im.cols != drive->width || im.rows != drive->height))
-    throw std::runtime_error(path + ": image is " + std::to_string(im.cols) + "x" + std::to_string(im.rows) +
+  const bool png = LowerExtension(path) == ".png";
+  int cols = 0, rows = 0;
+  bool gray8 = false;
+  if (!png || !PngHeader(path, &cols, &rows, &gray8)) {
+    const cv::Mat im = cv::imread(path, cv::IMREAD_UNCHANGED);
+    if (im.empty()) throw std::runtime_error(path + ": cannot decode image");
+    cols = im.cols;
+    rows = im.rows;
+    gray8 = png && im.type() == CV_8UC1;
+  }
+  if (drive->width > 0 && (cols != drive->width || rows != drive->height))
+    throw std::runtime_error(path + ": image is " + std::to_string(cols) + "x" + std::to_string(rows) +
                              " but the calibration says " + std::to_string(drive->width) + "x" +
                              std::to_string(drive->height));
-  drive->width = im.cols;
-  drive->height = im.rows;
+  drive->width = cols;
+  drive->height = rows;
+  drive->gray = gray8;
 }
 
 std::vector<std::string> SubdirsSorted(const fs::path& dir) {
@@ -350,12 +386,13 @@ cv::Mat ToRgb(const cv::Mat& m) {
 
 cv::Mat LoadFrameImage(const DriveSource& drive, const SourceFrame& frame) { return ToRgb(DecodeStored(drive, frame)); }
 
-cv::Mat LoadFrameImageResized(const DriveSource& drive, const SourceFrame& frame, int width, int height) {
+cv::Mat LoadFrameImageResized(const DriveSource& drive, const SourceFrame& frame, int width, int height,
+                              bool keep_gray) {
   const cv::Mat stored = DecodeStored(drive, frame);
-  if (stored.cols == width && stored.rows == height) return ToRgb(stored);
-  cv::Mat resized;
-  cv::resize(stored, resized, cv::Size(width, height), 0, 0, cv::INTER_AREA);
-  return ToRgb(resized);
+  const bool gray = keep_gray && stored.channels() == 1;
+  if (stored.cols == width && stored.rows == height) return gray ? stored : ToRgb(stored);
+  const cv::Mat resized = ResizeArea(stored, width, height);  // = cv::resize(INTER_AREA), faster (area_resize.h)
+  return gray ? resized : ToRgb(resized);
 }
 
 cv::Mat DecodeFrameOnly(const DriveSource& drive, const SourceFrame& frame) { return DecodeStored(drive, frame); }

@@ -27,6 +27,7 @@ struct DriveSource {
   std::string name;               // unique, e.g. 2011_09_26_drive_0023_sync/image_02
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();  // at the source resolution
   int width = 0, height = 0;      // source resolution
+  bool gray = false;              // the first frame is an 8-bit one-channel PNG (stored as one channel)
   bool has_poses = true;
   DepthKind depth_kind = DepthKind::kNone;
   Eigen::Matrix4d T_cam_velo = Eigen::Matrix4d::Identity();  // kVelodyne only
@@ -64,8 +65,10 @@ DriveSource ReadFolder(const FolderReaderOptions& options);
 cv::Mat LoadFrameImage(const DriveSource& drive, const SourceFrame& frame);
 // The same image resized to width x height with INTER_AREA: pixel for pixel what resizing
 // LoadFrameImage's result gives, but resized before the conversion to RGB (a gray PNG is resized as one
-// channel, then replicated).
-cv::Mat LoadFrameImageResized(const DriveSource& drive, const SourceFrame& frame, int width, int height);
+// channel, then replicated). keep_gray: a one-channel PNG is returned as one channel (CV_8UC1, as a gray
+// drive's frames are stored); any other image is still RGB.
+cv::Mat LoadFrameImageResized(const DriveSource& drive, const SourceFrame& frame, int width, int height,
+                              bool keep_gray = false);
 // Only the decode LoadFrameImageResized starts with (its pixels as stored; for `rdvo bench preprocess`).
 cv::Mat DecodeFrameOnly(const DriveSource& drive, const SourceFrame& frame);
 // Depth at (width x height) with intrinsics K_out at that resolution (for LiDAR), CV_32F metres,
