@@ -47,6 +47,16 @@ struct ConvLSTMCellOptions {
   void Check() const;
 };
 
+// The cell's pointwise part: gates [B, 4*hidden, H, W] (pre-activation, [i, f, o, g]) and c [B, hidden, H, W]
+// (undefined = zeros, the first frame) -> {h', c'}. fused (the default): one autograd node whose
+// backward writes the four gate gradients into one buffer in a few passes; the composition of ATen ops
+// it replaces (fused = false) stored six intermediates and its narrow() backwards zero-filled and summed
+// full-size gate gradients (BENCHMARKS "Mixed precision", lab notebook 12). Same values either way (the
+// same ATen kernels forward; gradients to float rounding, conv_lstm_test). RDVO_LSTM_GATES=autograd in the
+// environment makes UseFusedLstmGates() false (for comparisons).
+std::pair<torch::Tensor, torch::Tensor> LstmGates(const torch::Tensor& gates, const torch::Tensor& c, bool fused);
+bool UseFusedLstmGates();
+
 class ConvLSTMCellImpl : public torch::nn::Module {
  public:
   explicit ConvLSTMCellImpl(const ConvLSTMCellOptions& options);

@@ -73,6 +73,63 @@ TEST_F(ConvLSTMTest, ZeroStateShortcutHasSameGradients) {
   EXPECT_EQ(a[2].narrow(0, 4, 4).abs().max().item<double>(), 0.0);  // forget gate (c = 0)
 }
 
+// The fused pointwise node against the composition of ATen ops it replaced: the same forward values
+// (the same kernels), and gradients w.r.t. the gates and c equal to float rounding, for a given c, c = 0
+// (undefined) and outputs whose gradient is absent (only h' or only c' used).
+TEST_F(ConvLSTMTest, FusedGatesEqualTheAutogradComposition) {
+  const auto gates0 = torch::randn({2, 12, 5, 6}) * 2, c0 = torch::randn({2, 3, 5, 6});
+  for (const bool with_c : {true, false}) {
+    for (const int use : {0, 1, 2}) {  // loss on h' and c', h' only, c' only
+      SCOPED_TRACE(std::string(with_c ? "c given" : "c = 0") + ", use " + std::to_string(use));
+      auto run = [&](bool fused) {
+        const auto gates = gates0.clone().requires_grad_(true);
+        const auto c = with_c ? c0.clone().requires_grad_(true) : torch::Tensor();
+        auto [h, c_next] = LstmGates(gates, c, fused);
+        const auto w = torch::linspace(-1, 1, h.numel()).view(h.sizes());
+        torch::Tensor loss = use == 2 ? (c_next * w).sum() : (h * w).sum() + (use == 0 ? c_next.square().sum() : torch::zeros({}));
+        loss.backward();
+        return std::vector<torch::Tensor>{h.detach(), c_next.detach(), gates.grad(), with_c ? c.grad() : torch::zeros({1})};
+      };
+      const auto a = run(true), b = run(false);
+      EXPECT_TRUE(torch::equal(a[0], b[0]));
+      EXPECT_TRUE(torch::equal(a[1], b[1]));
+      for (size_t k = 2; k < a.size(); ++k) {
+        ASSERT_TRUE(a[k].defined() && b[k].defined()) << k;
+        EXPECT_LT((a[k] - b[k]).abs().max().item<double>(), 1e-6 * (1 + b[k].abs().max().item<double>())) << k;
+      }
+      if (!with_c) EXPECT_EQ(a[2].narrow(1, 3, 3).abs().max().item<double>(), 0.0);  // forget gate: c = 0
+    }
+  }
+}
+
+// The fused backward by central differences in double precision (every gate and c entry).
+TEST_F(ConvLSTMTest, FusedGatesBackwardMatchesFiniteDifferences) {
+  const auto opts = torch::TensorOptions().dtype(torch::kFloat64);
+  const auto gates = (torch::randn({1, 8, 2, 3}, opts) * 1.5).requires_grad_(true);
+  const auto c = torch::randn({1, 2, 2, 3}, opts).requires_grad_(true);
+  const auto wh = torch::randn({1, 2, 2, 3}, opts), wc = torch::randn({1, 2, 2, 3}, opts);
+  auto loss = [&](const torch::Tensor& g, const torch::Tensor& cc) {
+    auto [h, c_next] = LstmGates(g, cc, /*fused=*/true);
+    return (h * wh).sum() + (c_next * wc).sum();
+  };
+  loss(gates, c).backward();
+  torch::NoGradGuard no_grad;
+  const double eps = 1e-6;
+  for (const auto* t : {&gates, &c}) {
+    const auto flat = t->view(-1);
+    const auto grad = t->grad().view(-1);
+    for (int64_t k = 0; k < flat.numel(); ++k) {
+      const double v = flat[k].item<double>();
+      flat[k] = v + eps;
+      const double up = loss(gates, c).item<double>();
+      flat[k] = v - eps;
+      const double down = loss(gates, c).item<double>();
+      flat[k] = v;
+      EXPECT_NEAR(grad[k].item<double>(), (up - down) / (2 * eps), 1e-7) << k;
+    }
+  }
+}
+
 TEST_F(ConvLSTMTest, RejectsMismatchedState) {
   ConvLSTMCell cell(ConvLSTMCellOptions(3, 4, 3));
   const auto x = torch::randn({1, 3, 4, 4});
