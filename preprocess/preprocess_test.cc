@@ -45,6 +45,21 @@ std::vector<int> KeptByBaseline(const fs::path& poses, double min_baseline) {
   return kept;
 }
 
+// "000042.png" for frame 42.
+std::string FrameFile(int64_t index) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "%06d.png", static_cast<int>(index));
+  return name;
+}
+
+// The reference pixels of a stored frame: OpenCV's colour decode, INTER_AREA to `size`, RGB order.
+cv::Mat DecodedResizedRgb(const fs::path& png, cv::Size size) {
+  cv::Mat small, rgb;
+  cv::resize(cv::imread(png.string(), cv::IMREAD_COLOR), small, size, 0, 0, cv::INTER_AREA);
+  cv::cvtColor(small, rgb, cv::COLOR_BGR2RGB);
+  return rgb;
+}
+
 PreprocessOptions FolderOptions(const fs::path& seq, const fs::path& out) {
   PreprocessOptions o;
   o.folder.images = (seq / "image_l").string();
@@ -76,13 +91,10 @@ TEST_P(KittiOdomSeq, FolderReaderKeyframesWindowsPixelsAndK) {
   // Pixels: cv::imread (grayscale -> 3 equal channels) + INTER_AREA resize, RGB order.
   const cv::Mat first = cv::imread((seq / "image_l" / "000000.png").string(), cv::IMREAD_COLOR);
   for (int64_t f : {int64_t{0}, m.num_frames() / 2, m.num_frames() - 1}) {
-    char name[32];
-    std::snprintf(name, sizeof(name), "%06d.png", static_cast<int>(m.source_index[f]));
-    cv::Mat bgr = cv::imread((seq / "image_l" / name).string(), cv::IMREAD_COLOR), small, rgb;
-    cv::resize(bgr, small, cv::Size(416, 128), 0, 0, cv::INTER_AREA);
-    cv::cvtColor(small, rgb, cv::COLOR_BGR2RGB);
-    EXPECT_EQ(cv::norm(reader.ReadImage(0, f), rgb, cv::NORM_INF), 0) << f;
-    EXPECT_EQ(m.source_files[f], "image_l/" + std::string(name));
+    const std::string name = FrameFile(m.source_index[f]);
+    EXPECT_EQ(cv::norm(reader.ReadImage(0, f), DecodedResizedRgb(seq / "image_l" / name, {416, 128}), cv::NORM_INF), 0)
+        << f;
+    EXPECT_EQ(m.source_files[f], "image_l/" + name);
   }
   // K: fx' = fx·sx, cx' = (cx + 0.5)·sx − 0.5 (pixel-centre rule) from the first calib line.
   std::ifstream in(seq / "calib.txt");
@@ -244,11 +256,9 @@ TEST(Preprocess, RefusesBaselineWithoutPosesAndOffersFlowRule) {
   const cv::Mat texture = SlidingTexture(offsets.back());
   const fs::path seq = tmp / "sliding";
   fs::create_directories(seq / "image_l");
-  for (size_t i = 0; i < offsets.size(); ++i) {
-    char name[32];
-    std::snprintf(name, sizeof(name), "%06d.png", static_cast<int>(i));
-    ASSERT_TRUE(cv::imwrite((seq / "image_l" / name).string(), texture(cv::Rect(offsets[i], 0, 416, 128))));
-  }
+  for (size_t i = 0; i < offsets.size(); ++i)
+    ASSERT_TRUE(cv::imwrite((seq / "image_l" / FrameFile(static_cast<int64_t>(i))).string(),
+                            texture(cv::Rect(offsets[i], 0, 416, 128))));
   std::ofstream(seq / "calib.txt") << "200 0 207.5 0 0 200 63.5 0 0 0 1 0\n";
   o = FolderOptions(seq, tmp / "out_flow");
   o.folder.poses.clear();
@@ -397,9 +407,7 @@ TEST(ProcessDrive, GrayDriveWithAColourFrameIsStoredAsRgb) {
   for (int i = 0; i < 4; ++i) {
     cv::Mat m(60, 200, i == 2 ? CV_8UC3 : CV_8UC1);
     cv::randu(m, 0, 255);
-    char name[32];
-    std::snprintf(name, sizeof(name), "%06d.png", i);
-    ASSERT_TRUE(cv::imwrite((tmp / "images" / name).string(), m));
+    ASSERT_TRUE(cv::imwrite((tmp / "images" / FrameFile(i)).string(), m));
     written.push_back(m);
   }
   std::ofstream(tmp / "calib.txt") << "100 100 99.5 29.5\n";
@@ -420,14 +428,11 @@ TEST(ProcessDrive, GrayDriveWithAColourFrameIsStoredAsRgb) {
     ShardReader reader(r.manifest.shards.at(0).path);
     const DriveMeta& m = reader.drives().at(0);
     EXPECT_EQ(m.channels, colour ? 3 : 1);
-    for (int64_t f = 0; f < m.num_frames(); ++f) {
-      char name[32];
-      std::snprintf(name, sizeof(name), "%06d.png", static_cast<int>(m.source_index[f]));
-      cv::Mat bgr = cv::imread((tmp / "images" / name).string(), cv::IMREAD_COLOR), small, rgb;
-      cv::resize(bgr, small, cv::Size(64, 20), 0, 0, cv::INTER_AREA);
-      cv::cvtColor(small, rgb, cv::COLOR_BGR2RGB);
-      EXPECT_EQ(cv::norm(reader.ReadImage(0, f), rgb, cv::NORM_INF), 0) << f;
-    }
+    for (int64_t f = 0; f < m.num_frames(); ++f)
+      EXPECT_EQ(cv::norm(reader.ReadImage(0, f), DecodedResizedRgb(tmp / "images" / FrameFile(m.source_index[f]), {64, 20}),
+                         cv::NORM_INF),
+                0)
+          << f;
   }
 }
 
