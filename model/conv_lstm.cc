@@ -86,7 +86,7 @@ struct LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
 bool UseFusedLstmGates() {
   static const bool fused = [] {
     const char* env = std::getenv("RDVO_LSTM_GATES");
-    return env == nullptr || std::strcmp(env, "autograd") != 0;
+    return env != nullptr && std::strcmp(env, "fused") == 0;
   }();
   return fused;
 }

@@ -48,12 +48,13 @@ struct ConvLSTMCellOptions {
 };
 
 // The cell's pointwise part: gates [B, 4*hidden, H, W] (pre-activation, [i, f, o, g]) and c [B, hidden, H, W]
-// (undefined = zeros, the first frame) -> {h', c'}. fused (the default): one autograd node whose
-// backward writes the four gate gradients into one buffer in a few passes; the composition of ATen ops
-// it replaces (fused = false) stored six intermediates and its narrow() backwards zero-filled and summed
-// full-size gate gradients (BENCHMARKS "Mixed precision", lab notebook 12). Same values either way (the
-// same ATen kernels forward; gradients to float rounding, conv_lstm_test). RDVO_LSTM_GATES=autograd in the
-// environment makes UseFusedLstmGates() false (for comparisons).
+// (undefined = zeros, the first frame) -> {h', c'}. fused: one autograd node whose backward writes the four
+// gate gradients into one buffer in a few passes, instead of the composition of ATen ops (six stored
+// intermediates; its narrow() backwards zero-fill and sum full-size gate gradients). Same forward values
+// (the same ATen kernels), gradients equal to float rounding (conv_lstm_test); 3.4 % faster paper fp32
+// training step, 64 MB less peak RSS (BENCHMARKS lab notebook 12). Opt-in (RDVO_LSTM_GATES=fused makes
+// UseFusedLstmGates() true): the rounding-level difference moved the unsupervised learning test's result
+// (held-out t_err 15.4 -> 23.5 %, one seed), so it stays off until that spread is measured over seeds.
 std::pair<torch::Tensor, torch::Tensor> LstmGates(const torch::Tensor& gates, const torch::Tensor& c, bool fused);
 bool UseFusedLstmGates();
 
