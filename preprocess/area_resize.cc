@@ -173,13 +173,44 @@ bool HaveAvx2() {
 }
 #endif
 
+// The tables of one source size -> destination size: the same for every frame of a drive, so built once
+// per thread and size (building them was ~15 % of a 1241x376 -> 416x128 resize).
+struct AreaPlan {
+  int src_cols = 0, src_rows = 0, width = 0, height = 0;
+  AxisTaps x, y;
+#if defined(RDVO_AREA_AVX2)
+  bool avx2 = false;
+  XGroups groups;
+#endif
+};
+
+const AreaPlan& PlanFor(int src_cols, int src_rows, int width, int height) {
+  thread_local AreaPlan plan;
+  if (plan.src_cols != src_cols || plan.src_rows != src_rows || plan.width != width || plan.height != height) {
+    plan = AreaPlan{};
+    plan.x = AreaTaps(src_cols, width);
+    plan.y = AreaTaps(src_rows, height);
+#if defined(RDVO_AREA_AVX2)
+    plan.avx2 = HaveAvx2();
+    if (plan.avx2) plan.groups = MakeGroups(plan.x, src_cols);
+#endif
+    plan.src_cols = src_cols;
+    plan.src_rows = src_rows;
+    plan.width = width;
+    plan.height = height;
+  }
+  return plan;
+}
+
 // src -> out (same channel count). A colour row is split into its channels first (a row at a time, in
 // cache); channels are independent sums, so each one gets exactly the single-channel operations.
-void ResizeRows(const cv::Mat& src, const AxisTaps& x, const AxisTaps& y, cv::Mat& out) {
+void ResizeRows(const cv::Mat& src, const AreaPlan& plan, cv::Mat& out) {
   const int cn = src.channels(), width = out.cols, height = out.rows, cols = src.cols;
+  const AxisTaps& x = plan.x;
+  const AxisTaps& y = plan.y;
 #if defined(RDVO_AREA_AVX2)
-  const bool avx2 = HaveAvx2();
-  const XGroups groups = avx2 ? MakeGroups(x, cols) : XGroups{};
+  const bool avx2 = plan.avx2;
+  const XGroups& groups = plan.groups;
 #endif
   // Horizontal sums of the last y.taps source rows per channel, row r in slot r % y.taps (rows are needed
   // in increasing order and each destination row's window starts no earlier than the previous one's).
@@ -247,10 +278,8 @@ cv::Mat ResizeArea(const cv::Mat& src, int width, int height) {
     cv::resize(src, out, cv::Size(width, height), 0, 0, cv::INTER_AREA);
     return out;
   }
-  const AxisTaps x = AreaTaps(src.cols, width);
-  const AxisTaps y = AreaTaps(src.rows, height);
   cv::Mat out(height, width, src.type());
-  ResizeRows(src, x, y, out);
+  ResizeRows(src, PlanFor(src.cols, src.rows, width, height), out);
   return out;
 }
 

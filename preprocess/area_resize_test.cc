@@ -73,6 +73,22 @@ TEST(ResizeArea, EqualsOpenCvOnRandomImages) {
   EXPECT_GT(own_path, 300);
 }
 
+// The tables are kept per thread for the last sizes: changing any one of the four sizes alone must
+// rebuild them.
+TEST(ResizeArea, EachSizeChangeAloneIsFollowed) {
+  cv::Mat big(380, 1244, CV_8UC1);
+  cv::randu(big, 0, 256);
+  const struct { int src_cols, src_rows, width, height; } steps[] = {
+      {1241, 376, 416, 128}, {1241, 376, 416, 100}, {1241, 376, 400, 100}, {1243, 376, 400, 100},
+      {1243, 379, 400, 100}, {1243, 379, 400, 100}, {1241, 376, 416, 128}};
+  for (const auto& s : steps) {
+    const cv::Mat src = big(cv::Rect(0, 0, s.src_cols, s.src_rows));
+    SCOPED_TRACE(std::to_string(s.src_cols) + "x" + std::to_string(s.src_rows) + " -> " + std::to_string(s.width) +
+                 "x" + std::to_string(s.height));
+    EXPECT_EQ(Mismatches(ResizeArea(src, s.width, s.height), Reference(src, s.width, s.height)), 0);
+  }
+}
+
 TEST(ResizeArea, SaturatedAndConstantImagesStayExact) {
   // All-255 images: the weights sum to 1 only up to float rounding, and the rounding must match.
   for (const int v : {0, 1, 128, 254, 255}) {
