@@ -101,7 +101,9 @@ TEST(ChunkCodec, HdfFiveReadsTheEncodedChunksBack) {
     // Through the whole pipeline: Fletcher-32 verified, inflated, unshuffled.
     ASSERT_GE(H5Dread(ds, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, back.data()), 0);
     EXPECT_EQ(back, data);
-    if (c.level > 0 && c.elements > 1000) EXPECT_LT(chunk.size(), data.size() / 2);  // it did compress
+    if (c.level > 0 && c.elements > 1000) {
+      EXPECT_LT(chunk.size(), data.size() / 2);  // it did compress
+    }
     H5Dclose(ds);
   }
 }
@@ -144,6 +146,36 @@ TEST(ChunkCodec, MatchesHdfFivesOwnPipelineByteForByte) {
     ++compared;
   }
   EXPECT_EQ(compared, 2 * 2 * 3 * 3);
+}
+
+// Fills the next 128 KiB of the stack (more than ISA-L's 82 KiB stream struct) with one 16-bit value, so
+// that a struct the encoder puts there next sees that value in every field it does not initialise.
+__attribute__((noinline)) void PoisonStack(uint16_t value) {
+  [[maybe_unused]] volatile uint16_t area[64 * 1024];
+  for (size_t i = 0; i < 64 * 1024; ++i) area[i] = value;
+}
+
+TEST(ChunkCodec, IsalChunksDoNotDependOnWhatWasOnTheStack) {
+  // ISA-L 2.30's stateless init leaves the match-window size (hist_bits) uninitialised: a left-over 1..14
+  // shrank the window and changed a chunk's bytes now and then (a resumed preprocessing job's shard
+  // differed from an uninterrupted one). The same input must give the same bytes whatever was there,
+  // with the zlib header announcing the 32 KiB window (CMF 0x78).
+  const std::vector<uint8_t> data = TestBytes(128 * 416, 5);
+  for (int level : {1, 2, 3}) {
+    SCOPED_TRACE("level " + std::to_string(level));
+    ChunkFilters f;
+    f.compression_level = level;
+    PoisonStack(0);
+    const std::vector<uint8_t> reference = EncodeChunk(data.data(), data.size(), 1, f);
+    ASSERT_GT(reference.size(), 2u);
+    EXPECT_EQ(reference[0], 0x78);
+    for (uint16_t left_over : {1, 9, 12, 14, 15, 0xABAB}) {
+      PoisonStack(left_over);
+      const std::vector<uint8_t> chunk = EncodeChunk(data.data(), data.size(), 1, f);
+      EXPECT_TRUE(chunk == reference) << "left over on the stack: " << left_over << ": " << chunk.size()
+                                      << " bytes instead of " << reference.size();
+    }
+  }
 }
 
 TEST(ChunkCodec, ACorruptChunkIsRefusedOnRead) {

@@ -400,8 +400,8 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
     wo.compression_level = options.compression_level;
     wo.shuffle = options.shuffle;
     wo.config = config;
-    ShardWriter writer(shard_path.string(), wo);
-    // Decode/resize up to `jobs` drives in parallel; write them in order.
+    // Decode/resize up to `jobs` drives in parallel; write them in order. The first drives start before
+    // the shard file is created (ProcessDrive makes no HDF5 call), so its creation overlaps them.
     std::deque<std::future<ProcessedDrive>> inflight;
     size_t next = 0;
     auto launch = [&] {
@@ -409,6 +409,7 @@ PreprocessResult RunPreprocess(const PreprocessOptions& options) {
       inflight.push_back(std::async(std::launch::async, [d, &options] { return ProcessDrive(*d, options); }));
     };
     while (next < plan->drive_indices.size() && static_cast<int>(inflight.size()) < options.jobs) launch();
+    ShardWriter writer(shard_path.string(), wo);
     while (!inflight.empty()) {
       ProcessedDrive pd = inflight.front().get();
       inflight.pop_front();
