@@ -36,18 +36,23 @@ class LearningTest : public ::testing::Test {
 // Measured on the project machine (AMD EPYC, AVX-512; 2 threads) and the thresholds derived from them with
 // a margin of at least 30 % of the threshold (measured <= 0.7 x an upper bound, >= 1.3 x a lower bound).
 // Supervised, 600 steps: AbsRel 0.1315, delta 0.830, t_err 4.47 % (untrained, on `rdvo bench learn`'s
-// held-out data: AbsRel 0.39, delta 0.31, t_err 36 %).
+// held-out data: AbsRel 0.39, delta 0.31, t_err 36 %); 0.1307, 0.828, 4.78 % since the shared convolutions'
+// one weight gradient per sequence (model/shared_weight_conv.h).
 constexpr int64_t kSupSteps = 600;
 constexpr double kSupAbsRel = 0.19, kSupA1 = 0.63, kSupTerr = 6.5;
 // Unsupervised (flow consistency 0.5, the preset since lab notebook 7), 1500 steps on 16 x 120 frames:
 // median-scaled AbsRel 0.1975, delta 0.667, t_err 15.42 %; the same model untrained: AbsRel 0.4383,
 // t_err 24.23 % (ratios 0.451 and 0.636). With the paper's flow-consistency weight 0.05 the same test
 // measured AbsRel 0.2953 and t_err 5.35 %: the depth gain costs odometry on this data (BENCHMARKS.md).
+// Since the shared convolutions' one weight gradient per sequence: AbsRel 0.1952, t_err 10.31 %. The t_err
+// moves by several points with any float-rounding change (15.42, 23.53 with RDVO_LSTM_GATES=fused, 10.31;
+// BENCHMARKS.md issue 16, notebook 13): the bound is inside that spread.
 constexpr int64_t kUnsupSteps = 1500;
 constexpr double kUnsupLr = 1e-3;
 constexpr double kUnsupAbsRel = 0.28, kUnsupTerr = 22.0, kUnsupAbsRelGain = 0.65, kUnsupTerrGain = 0.91;
 // KITTI raw, 300 steps: photometric 0.1768 -> 0.0905 (x 0.512), LiDAR AbsRel 0.4368 -> 0.1785 (x 0.409)
-// (flow consistency 0.05 measured x 0.437 and x 0.307).
+// (flow consistency 0.05 measured x 0.437 and x 0.307); since the shared convolutions' one weight gradient
+// per sequence 0.1034 (x 0.585) and 0.2235 (x 0.512): closer to the bounds, by float rounding alone.
 constexpr int64_t kKittiSteps = 300;
 constexpr double kKittiPhotometricFactor = 0.73;
 constexpr double kKittiDepthFactor = 0.59;

@@ -14,6 +14,7 @@
 #include <stdexcept>
 
 #include "model/layers.h"
+#include "model/shared_weight_conv.h"
 
 namespace rdvo::model {
 
@@ -174,9 +175,10 @@ std::pair<torch::Tensor, ConvLSTMState> ConvLSTMCellImpl::forward(const torch::T
   // slice gets an exactly zero gradient either way.
   const torch::Tensor& w = conv_->weight;
   // ToFloat32: under bf16 autocast the convolution's output is bfloat16; the gates, c and h are float32.
-  const torch::Tensor gates = ToFloat32(
-      zero_state ? torch::conv2d(x, w.narrow(1, 0, in), conv_->bias, /*stride=*/1, /*padding=*/options_.kernel() / 2)
-                 : conv_->forward(torch::cat({x, state->h}, 1)));
+  // SharedWeightConv2d: inside RunSequence the frames' weight gradients are computed once per sequence
+  // (model/shared_weight_conv.h); an x without the h half stands for [x, 0].
+  const torch::Tensor gates = ToFloat32(SharedWeightConv2d(zero_state ? x : torch::cat({x, state->h}, 1), w,
+                                                           conv_->bias, /*stride=*/1, options_.kernel() / 2));
   auto [h_next, c_next] = LstmGates(gates, zero_state ? torch::Tensor() : state->c, UseFusedLstmGates());
   return {h_next, ConvLSTMState{h_next, c_next}};
 }

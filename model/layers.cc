@@ -2,6 +2,7 @@
 
 #include "model/deconv.h"
 #include "model/precision.h"
+#include "model/shared_weight_conv.h"
 
 #include <torch/nn/init.h>
 
@@ -155,8 +156,8 @@ torch::Tensor ConvNormActImpl::forward(const torch::Tensor& x) {
     const auto [top, bottom] = TfSamePadding(x.size(2), options_.kernel(), options_.stride());
     const auto [left, right] = TfSamePadding(x.size(3), options_.kernel(), options_.stride());
     const int64_t s = options_.stride();
-    y = torch::conv2d(torch::constant_pad_nd(x, {left, right, top, bottom}, 0.0), conv_->weight, conv_->bias,
-                      torch::IntArrayRef{s, s}, /*padding=*/torch::IntArrayRef{0, 0});
+    y = SharedWeightConv2d(torch::constant_pad_nd(x, {left, right, top, bottom}, 0.0), conv_->weight, conv_->bias, s,
+                           /*padding=*/0);
   } else if (options_.tf_same_padding() && options_.transposed()) {
     // TF "SAME" deconv (n -> 2n) is the adjoint of the SAME stride-2 conv on 2n: input i reaches output
     // y = 2i + a - (k/2 - 1) through tap a; LibTorch's (padding k/2, output_padding 1) puts it at
@@ -166,7 +167,8 @@ torch::Tensor ConvNormActImpl::forward(const torch::Tensor& x) {
     const torch::Tensor xp = torch::constant_pad_nd(x, {1, 0, 1, 0}, 0.0);
     y = DeconvForward(xp).narrow(2, 1, 2 * x.size(2)).narrow(3, 1, 2 * x.size(3));
   } else if (!options_.transposed()) {
-    y = conv_->forward(x);
+    // (model/shared_weight_conv.h: inside RunSequence, large weights get one weight gradient per sequence.)
+    y = SharedWeightConv2d(x, conv_->weight, conv_->bias, options_.stride(), options_.kernel() / 2);
   } else {
     y = DeconvForward(x);
   }

@@ -1,5 +1,7 @@
 #include "model/sequence.h"
 
+#include "model/shared_weight_conv.h"
+
 #include <vector>
 
 namespace rdvo::model {
@@ -13,6 +15,8 @@ SequenceOutput RunSequence(DepthNet& depth, PoseNet& pose, const torch::Tensor& 
   TORCH_CHECK(images.dim() == 5 && images.size(2) == 3 && images.size(0) >= 1 && images.size(1) >= 1,
               "RunSequence: expected images [B,T,3,H,W] with B, T >= 1, got ", images.sizes());
   const int64_t T = images.size(1);
+  // One weight gradient per large shared convolution for the whole sequence (model/shared_weight_conv.h).
+  SharedWeightConvScope shared_weights;
   SequenceRunner runner(depth, pose);
   std::vector<torch::Tensor> inv_depth, pose_vec;
   inv_depth.reserve(T);
