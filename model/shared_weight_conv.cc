@@ -30,9 +30,14 @@ c10::intrusive_ptr<FrameGradients> FramesOf(AutogradContext* ctx) {
 
 std::vector<int64_t> Pair(int64_t v) { return {v, v}; }
 
+// The weight's first `channels` input channels (all of them: the weight itself).
+torch::Tensor InputSlice(const torch::Tensor& weight, int64_t channels) {
+  return channels == weight.size(1) ? weight : weight.narrow(1, 0, channels);
+}
+
 // The layer's node: forward passes the weight and bias through (views: the frames' nodes use them);
 // backward, once autograd has run every frame's node, turns all kept frames into the weight and bias
-// gradients, one batched oneDNN call per input width.
+// gradients, one batched oneDNN call (per input shape; the nets give one).
 // Under bf16 autocast the outputs are the weight and bias cast to bfloat16 (once per sequence, as
 // CastCacheScope does for the other layers), the frames' convolutions run in bfloat16, and the one
 // batched weight gradient is cast back to the parameters' float32.
@@ -52,7 +57,7 @@ struct SharedWeightFunction : public torch::autograd::Function<SharedWeightFunct
     const torch::Tensor weight = ctx->get_saved_variables()[0];
     const bool has_bias = ctx->saved_data["has_bias"].toBool();
     const auto frames = FramesOf(ctx);
-    // Group by input shape (full-width frames; narrower first frames), keeping the frames' order.
+    // Group by input shape (every kept x has the weight's width), keeping the frames' order.
     std::map<std::vector<int64_t>, std::pair<std::vector<torch::Tensor>, std::vector<torch::Tensor>>> groups;
     for (auto& [x, d_out] : frames->frames) {
       auto& g = groups[x.sizes().vec()];
@@ -66,19 +71,11 @@ struct SharedWeightFunction : public torch::autograd::Function<SharedWeightFunct
     for (auto& [shape, g] : groups) {
       const torch::Tensor x = g.first.size() == 1 ? g.first[0] : torch::cat(g.first, 0);
       const torch::Tensor d_out = g.second.size() == 1 ? g.second[0] : torch::cat(g.second, 0);
-      const int64_t in = shape[1];
-      const torch::Tensor w = in == weight.size(1) ? weight : weight.narrow(1, 0, in);
       const std::vector<int64_t> bias_sizes{weight.size(0)};
       auto [unused, dw, db] = at::convolution_backward(
-          d_out, x, w, has_bias ? c10::optional<at::IntArrayRef>(bias_sizes) : c10::nullopt, Pair(frames->stride),
+          d_out, x, weight, has_bias ? c10::optional<at::IntArrayRef>(bias_sizes) : c10::nullopt, Pair(frames->stride),
           Pair(frames->padding), Pair(1), /*transposed=*/false, Pair(0), /*groups=*/1, {false, true, has_bias});
-      dw = dw.to(param_type);
-      if (in == weight.size(1) && !d_weight.defined()) {
-        d_weight = dw;
-      } else {
-        if (!d_weight.defined()) d_weight = torch::zeros(weight.sizes(), weight.options().dtype(param_type));
-        d_weight.narrow(1, 0, in).add_(dw);
-      }
+      d_weight = d_weight.defined() ? d_weight.add_(dw.to(param_type)) : dw.to(param_type);
       if (has_bias) d_bias = d_bias.defined() ? d_bias.add_(db.to(param_type)) : db.to(param_type);
     }
     return {d_weight, d_bias, torch::Tensor(), torch::Tensor()};
@@ -93,8 +90,7 @@ struct FrameConvFunction : public torch::autograd::Function<FrameConvFunction> {
     ctx->set_materialize_grads(false);
     ctx->saved_data["frames"] = c10::IValue::make_capsule(frames);
     ctx->save_for_backward({x, weight});
-    const torch::Tensor w = x.size(1) == weight.size(1) ? weight : weight.narrow(1, 0, x.size(1));
-    return torch::conv2d(x, w, bias.numel() > 0 ? bias : torch::Tensor(), Pair(frames->stride), Pair(frames->padding));
+    return torch::conv2d(x, InputSlice(weight, x.size(1)), bias.numel() > 0 ? bias : torch::Tensor(), Pair(frames->stride), Pair(frames->padding));
   }
 
   static variable_list backward(AutogradContext* ctx, variable_list grad_outputs) {
@@ -104,10 +100,9 @@ struct FrameConvFunction : public torch::autograd::Function<FrameConvFunction> {
     const torch::Tensor& x = saved[0];
     const torch::Tensor& weight = saved[1];
     const auto frames = FramesOf(ctx);
-    const torch::Tensor w = x.size(1) == weight.size(1) ? weight : weight.narrow(1, 0, x.size(1));
     torch::Tensor d_x;
     if (ctx->needs_input_grad(0)) {
-      d_x = std::get<0>(at::convolution_backward(d_out, x, w, c10::nullopt, Pair(frames->stride), Pair(frames->padding),
+      d_x = std::get<0>(at::convolution_backward(d_out, x, InputSlice(weight, x.size(1)), c10::nullopt, Pair(frames->stride), Pair(frames->padding),
                                                  Pair(1), false, Pair(0), 1, {true, false, false}));
     }
     // A narrower input (a ConvLSTM's first frame, h = 0) is kept zero-padded to the weight's width, so that
@@ -209,8 +204,7 @@ torch::Tensor SharedWeightConv2d(const torch::Tensor& x, const torch::Tensor& we
       return FrameConvFunction::apply(bf16 ? x.to(torch::kBFloat16) : x, layer.weight, layer.bias, layer.frames);
     }
   }
-  const torch::Tensor w = x.size(1) == weight.size(1) ? weight : weight.narrow(1, 0, x.size(1));
-  return torch::conv2d(x, w, bias, Pair(stride), Pair(padding));
+  return torch::conv2d(x, InputSlice(weight, x.size(1)), bias, Pair(stride), Pair(padding));
 }
 
 }  // namespace rdvo::model

@@ -48,8 +48,9 @@ size_t IsalDeflate(const uint8_t* in, size_t bytes, int level, std::vector<uint8
   // ISA-L 2.30's isal_deflate_stateless_init leaves `hist_bits` (the log2 of the match window) as it finds
   // it: on the stack, any value 1..14 left there by earlier calls shrinks the window and changes the
   // compressed bytes (valid, but a resumed job's shard then differs from an uninterrupted one). So the
-  // whole stream struct starts zeroed and the window is set explicitly (0 = ISA-L's default, 32 KiB).
-  isal_zstream s{};
+  // window is set explicitly (0 = ISA-L's default, 32 KiB); every other field the stateless path reads is
+  // set by the init or below (chunk_codec_test poisons the whole struct's stack area).
+  isal_zstream s;
   isal_deflate_stateless_init(&s);
   s.hist_bits = 0;
   s.level = static_cast<uint32_t>(level);
