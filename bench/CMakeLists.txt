@@ -30,7 +30,7 @@ if(TARGET rdvo_bench AND TARGET rdvo_train)
   # the same metrics) and the three cases together did not fit 1200 s (BENCHMARKS.md "CI time").
   # RUN_SERIAL: each case trains on 2 threads, so two at once under `ctest -j` would oversubscribe.
   rdvo_add_test(bench_learn_test SOURCES learn_test.cc TORCH LIBS rdvo_bench rdvo_train
-    LABELS "learning;slow" TIMEOUT 1200
+    LABELS "learning;slow" TIMEOUT 2400
     CASES LearningTest.SupervisedTinyOnHeldOutSequence LearningTest.UnsupervisedTinyOnHeldOutSequence
           LearningTest.OverfittingRealKittiRawLowersPhotometricAndLidarDepthError
     ENV OMP_WAIT_POLICY=PASSIVE SERIAL)

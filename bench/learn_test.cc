@@ -7,15 +7,22 @@
 //
 // Every threshold keeps a margin of at least 30 % of itself on the value measured on the project machine
 // (written next to it), so a different BLAS kernel or CPU does not flip the result, while a model that
-// does not learn (the numbers before training) fails.
+// does not learn (the numbers before training) fails. A single short training is chaotic: any change at
+// float-rounding level (a kernel's summation order, another CPU or thread count) moves its result by as
+// much as a different seed does (BENCHMARKS.md, issue 16, lab notebooks 12-14). So each test trains three
+// times with the training seeds kSeeds (initialisation, sampling, augmentation; the data stay the same)
+// and bounds the median over the three, which one unlucky run cannot flip.
 #include "bench/learn.h"
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "model/config.h"
 #include "preprocess/preprocess.h"
@@ -34,28 +41,29 @@ class LearningTest : public ::testing::Test {
 };
 
 // Measured on the project machine (AMD EPYC, AVX-512; 2 threads) and the thresholds derived from them with
-// a margin of at least 30 % of the threshold (measured <= 0.7 x an upper bound, >= 1.3 x a lower bound).
-// Supervised, 600 steps: AbsRel 0.1315, delta 0.830, t_err 4.47 % (untrained, on `rdvo bench learn`'s
-// held-out data: AbsRel 0.39, delta 0.31, t_err 36 %); 0.1307, 0.828, 4.78 % since the shared convolutions'
-// one weight gradient per sequence (model/shared_weight_conv.h).
+// a margin of at least 30 % of the threshold (measured <= 0.7 x an upper bound, >= 1.3 x a lower bound),
+// each on the median over the seeds kSeeds = 1, 2, 3 (per seed in brackets).
+// Supervised, 600 steps: AbsRel 0.1185 (0.1307, 0.1185, 0.1120), delta 0.843 (0.828, 0.843, 0.859), t_err
+// 3.51 % (4.78, 2.84, 3.51). Untrained, on `rdvo bench learn`'s held-out data: AbsRel 0.39, delta 0.31,
+// t_err 36 %.
 constexpr int64_t kSupSteps = 600;
 constexpr double kSupAbsRel = 0.19, kSupA1 = 0.63, kSupTerr = 6.5;
-// Unsupervised (flow consistency 0.5, the preset since lab notebook 7), 1500 steps on 16 x 120 frames:
-// median-scaled AbsRel 0.1975, delta 0.667, t_err 15.42 %; the same model untrained: AbsRel 0.4383,
-// t_err 24.23 % (ratios 0.451 and 0.636). With the paper's flow-consistency weight 0.05 the same test
-// measured AbsRel 0.2953 and t_err 5.35 %: the depth gain costs odometry on this data (BENCHMARKS.md).
-// Since the shared convolutions' one weight gradient per sequence: AbsRel 0.1952, t_err 10.31 %. The t_err
-// moves by several points with any float-rounding change (15.42, 23.53 with RDVO_LSTM_GATES=fused, 10.31;
-// BENCHMARKS.md issue 16, notebook 13): the bound is inside that spread.
+// Unsupervised (flow consistency 0.5, the preset since lab notebook 7), 1500 steps on 16 x 120 frames,
+// median-scaled: AbsRel 0.2177 (0.1952, 0.2289, 0.2177), t_err 11.62 % (10.31, 11.62, 22.33); the same
+// models untrained: AbsRel 0.4383 / 0.4263 / 0.4433, t_err 24.23 / 30.20 / 27.49 %; ratios trained /
+// untrained, median 0.491 (AbsRel) and 0.426 (t_err). Seed 3's odometry barely learns (x 0.81), which is
+// why one seed could not carry a bound: with seed 1 alone the t_err moved from 15.42 to 23.53 to 10.31 %
+// with float-rounding changes (BENCHMARKS.md issue 16, notebooks 12-14). With the paper's flow-consistency
+// weight 0.05 the single-seed test measured AbsRel 0.2953 and t_err 5.35 %: the depth gain costs odometry
+// on this data (BENCHMARKS.md).
 constexpr int64_t kUnsupSteps = 1500;
 constexpr double kUnsupLr = 1e-3;
-constexpr double kUnsupAbsRel = 0.28, kUnsupTerr = 22.0, kUnsupAbsRelGain = 0.65, kUnsupTerrGain = 0.91;
-// KITTI raw, 300 steps: photometric 0.1768 -> 0.0905 (x 0.512), LiDAR AbsRel 0.4368 -> 0.1785 (x 0.409)
-// (flow consistency 0.05 measured x 0.437 and x 0.307); since the shared convolutions' one weight gradient
-// per sequence 0.1034 (x 0.585) and 0.2235 (x 0.512): closer to the bounds, by float rounding alone.
+constexpr double kUnsupAbsRel = 0.31, kUnsupTerr = 22.0, kUnsupAbsRelGain = 0.70, kUnsupTerrGain = 0.91;
+// KITTI raw, 300 steps, median of after / before: photometric x 0.462 (0.585, 0.461, 0.462; before 0.1765 -
+// 0.1775), LiDAR AbsRel x 0.440 (0.512, 0.440, 0.300; before 0.432 - 0.437).
 constexpr int64_t kKittiSteps = 300;
 constexpr double kKittiPhotometricFactor = 0.73;
-constexpr double kKittiDepthFactor = 0.59;
+constexpr double kKittiDepthFactor = 0.63;
 
 LearnDataOptions SmallData() {
   LearnDataOptions d;
@@ -75,13 +83,14 @@ LearnDataOptions SmallData() {
 // Trains `tiny` with the rdvo preset in this process (batch 2 = the demo's 2 ranks x 1 window) and
 // returns the last checkpoint.
 std::string TrainTiny(const std::string& shards, const std::string& out, train::TrainMode mode, int64_t steps,
-                      double lr) {
+                      double lr, uint64_t seed) {
   model::ModelConfig cfg = model::ModelConfig::Preset("tiny");
   train::TrainOptions o = train::TrainOptions::Preset("rdvo");
   train::TrainOptions::ApplyPresetToModel("rdvo", &cfg);
   o.mode = mode;
   o.max_steps = steps;
   o.lr = lr;
+  o.seed = seed;
   o.epochs = 100000;
   o.batch = 2;
   o.quiet = true;
@@ -91,21 +100,39 @@ std::string TrainTiny(const std::string& shards, const std::string& out, train::
   return t.Run().last_checkpoint;
 }
 
-void Print(const char* what, const HeldOutMetrics& m) {
-  std::printf("%s: AbsRel %.4f  delta<1.25 %.3f  t_err %.2f %%  r_err %.2f deg/100m  ATE %.2f m  (%ld segments)\n",
-              what, m.abs_rel, m.a1, m.t_err, m.r_err, m.ate, static_cast<long>(m.segments));
+void Print(const char* what, uint64_t seed, const HeldOutMetrics& m) {
+  std::printf("%s, seed %lu: AbsRel %.4f  delta<1.25 %.3f  t_err %.2f %%  r_err %.2f deg/100m  ATE %.2f m  (%ld segments)\n",
+              what, static_cast<unsigned long>(seed), m.abs_rel, m.a1, m.t_err, m.r_err, m.ate,
+              static_cast<long>(m.segments));
+}
+
+constexpr uint64_t kSeeds[] = {1, 2, 3};
+
+// The median of the values (an odd count: the middle one).
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
 }
 
 TEST_F(LearningTest, SupervisedTinyOnHeldOutSequence) {
   rdvo::testing::TempDir dir("rdvo-learn-sup");
   const LearnData data = PrepareLearnData(SmallData(), (dir / "data").string(), 32, 104);
-  const std::string ckpt = TrainTiny(data.train_shards, (dir / "run").string(), train::TrainMode::kSupervised, kSupSteps, 2e-3);
-  const HeldOutMetrics m = EvaluateCheckpoint(ckpt, data.test, EvalOptions{});
-  Print("supervised tiny", m);
-  ASSERT_GT(m.segments, 0) << "the held-out sequence is too short for 100 m segments";
-  EXPECT_LE(m.abs_rel, kSupAbsRel);
-  EXPECT_GE(m.a1, kSupA1);
-  EXPECT_LE(m.t_err, kSupTerr);
+  std::vector<double> abs_rel, a1, t_err;
+  for (const uint64_t seed : kSeeds) {
+    const std::string run = (dir / ("run" + std::to_string(seed))).string();
+    const std::string ckpt = TrainTiny(data.train_shards, run, train::TrainMode::kSupervised, kSupSteps, 2e-3, seed);
+    const HeldOutMetrics m = EvaluateCheckpoint(ckpt, data.test, EvalOptions{});
+    Print("supervised tiny", seed, m);
+    ASSERT_GT(m.segments, 0) << "the held-out sequence is too short for 100 m segments";
+    abs_rel.push_back(m.abs_rel);
+    a1.push_back(m.a1);
+    t_err.push_back(m.t_err);
+  }
+  std::printf("supervised tiny, median over the seeds: AbsRel %.4f  delta<1.25 %.3f  t_err %.2f %%\n",
+              Median(abs_rel), Median(a1), Median(t_err));
+  EXPECT_LE(Median(abs_rel), kSupAbsRel);
+  EXPECT_GE(Median(a1), kSupA1);
+  EXPECT_LE(Median(t_err), kSupTerr);
 }
 
 TEST_F(LearningTest, UnsupervisedTinyOnHeldOutSequence) {
@@ -117,23 +144,33 @@ TEST_F(LearningTest, UnsupervisedTinyOnHeldOutSequence) {
   d.train_frames = 120;
   d.seed = 100;
   const LearnData data = PrepareLearnData(d, (dir / "data").string(), 32, 104);
-  const std::string ckpt =
-      TrainTiny(data.train_shards, (dir / "run").string(), train::TrainMode::kUnsupervised, kUnsupSteps, kUnsupLr);
   EvalOptions eo;
   eo.median_scaling = true;  // monocular: depth only up to scale
-  const HeldOutMetrics m = EvaluateCheckpoint(ckpt, data.test, eo);
-  Print("unsupervised tiny", m);
-  // The same model untrained (1 step at lr 1e-9): refinement from the constant 10 m start already gives
-  // some odometry, so the test also asks for a clear gain over it.
-  const std::string ckpt0 =
-      TrainTiny(data.train_shards, (dir / "run0").string(), train::TrainMode::kUnsupervised, 1, 1e-9);
-  const HeldOutMetrics u = EvaluateCheckpoint(ckpt0, data.test, eo);
-  Print("unsupervised tiny, untrained", u);
-  ASSERT_GT(m.segments, 0) << "the held-out sequence is too short for 100 m segments";
-  EXPECT_LE(m.abs_rel, kUnsupAbsRel);
-  EXPECT_LE(m.t_err, kUnsupTerr);
-  EXPECT_LE(m.abs_rel, kUnsupAbsRelGain * u.abs_rel);
-  EXPECT_LE(m.t_err, kUnsupTerrGain * u.t_err);
+  std::vector<double> abs_rel, t_err, abs_rel_gain, t_err_gain;
+  for (const uint64_t seed : kSeeds) {
+    const std::string run = (dir / ("run" + std::to_string(seed))).string();
+    const std::string ckpt =
+        TrainTiny(data.train_shards, run, train::TrainMode::kUnsupervised, kUnsupSteps, kUnsupLr, seed);
+    const HeldOutMetrics m = EvaluateCheckpoint(ckpt, data.test, eo);
+    Print("unsupervised tiny", seed, m);
+    // The same model untrained (1 step at lr 1e-9): refinement from the constant 10 m start already gives
+    // some odometry, so the test also asks for a clear gain over it.
+    const std::string ckpt0 =
+        TrainTiny(data.train_shards, run + "_untrained", train::TrainMode::kUnsupervised, 1, 1e-9, seed);
+    const HeldOutMetrics u = EvaluateCheckpoint(ckpt0, data.test, eo);
+    Print("unsupervised tiny, untrained", seed, u);
+    ASSERT_GT(m.segments, 0) << "the held-out sequence is too short for 100 m segments";
+    abs_rel.push_back(m.abs_rel);
+    t_err.push_back(m.t_err);
+    abs_rel_gain.push_back(m.abs_rel / u.abs_rel);
+    t_err_gain.push_back(m.t_err / u.t_err);
+  }
+  std::printf("unsupervised tiny, median over the seeds: AbsRel %.4f (x %.3f untrained)  t_err %.2f %% (x %.3f)\n",
+              Median(abs_rel), Median(abs_rel_gain), Median(t_err), Median(t_err_gain));
+  EXPECT_LE(Median(abs_rel), kUnsupAbsRel);
+  EXPECT_LE(Median(t_err), kUnsupTerr);
+  EXPECT_LE(Median(abs_rel_gain), kUnsupAbsRelGain);
+  EXPECT_LE(Median(t_err_gain), kUnsupTerrGain);
 }
 
 // Overfitting the 7 real KITTI raw frames of ../shared/data (drive 0023, left camera, PackNet's projected
@@ -161,16 +198,24 @@ TEST_F(LearningTest, OverfittingRealKittiRawLowersPhotometricAndLidarDepthError)
   train::Communicator comm;
   auto source = train::OpenShardSource(p.out_dir, cfg.height, cfg.width);
   ASSERT_GE(source->size(), 4);
-  train::Trainer t(o, cfg, source, nullptr, comm, (dir / "run").string());
-  const auto lo = t.options().loss;
-  const auto before = train::Evaluate(t.depth(), t.pose(), *source, lo, cfg.rotation);
-  t.Run();
-  const auto after = train::Evaluate(t.depth(), t.pose(), *source, lo, cfg.rotation);
-  std::printf("KITTI raw (%ld windows): photometric %.4f -> %.4f, LiDAR AbsRel (median-scaled) %.4f -> %.4f\n",
-              static_cast<long>(source->size()), before.at("photometric"), after.at("photometric"),
-              before.at("abs_rel"), after.at("abs_rel"));
-  EXPECT_LE(after.at("photometric"), kKittiPhotometricFactor * before.at("photometric"));
-  EXPECT_LE(after.at("abs_rel"), kKittiDepthFactor * before.at("abs_rel"));
+  std::vector<double> photometric_gain, depth_gain;
+  for (const uint64_t seed : kSeeds) {
+    o.seed = seed;
+    train::Trainer t(o, cfg, source, nullptr, comm, (dir / ("run" + std::to_string(seed))).string());
+    const auto lo = t.options().loss;
+    const auto before = train::Evaluate(t.depth(), t.pose(), *source, lo, cfg.rotation);
+    t.Run();
+    const auto after = train::Evaluate(t.depth(), t.pose(), *source, lo, cfg.rotation);
+    std::printf("KITTI raw (%ld windows), seed %lu: photometric %.4f -> %.4f, LiDAR AbsRel (median-scaled) %.4f -> %.4f\n",
+                static_cast<long>(source->size()), static_cast<unsigned long>(seed), before.at("photometric"),
+                after.at("photometric"), before.at("abs_rel"), after.at("abs_rel"));
+    photometric_gain.push_back(after.at("photometric") / before.at("photometric"));
+    depth_gain.push_back(after.at("abs_rel") / before.at("abs_rel"));
+  }
+  std::printf("KITTI raw, median over the seeds: photometric x %.3f, LiDAR AbsRel x %.3f\n", Median(photometric_gain),
+              Median(depth_gain));
+  EXPECT_LE(Median(photometric_gain), kKittiPhotometricFactor);
+  EXPECT_LE(Median(depth_gain), kKittiDepthFactor);
 }
 
 }  // namespace

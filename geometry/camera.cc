@@ -1,5 +1,7 @@
 #include "geometry/camera.h"
 
+#include "geometry/small_matmul.h"
+
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -150,7 +152,7 @@ torch::Tensor TransformPoints(const torch::Tensor& T_b_a, const torch::Tensor& p
   const int64_t B = points_a.size(0), H = points_a.size(2), W = points_a.size(3);
   const torch::Tensor R = T_b_a.narrow(1, 0, 3).narrow(2, 0, 3);
   const torch::Tensor t = T_b_a.narrow(1, 0, 3).narrow(2, 3, 1);  // [B, 3, 1]
-  return (torch::matmul(R, points_a.reshape({B, 3, H * W})) + t).view({B, 3, H, W});
+  return (SmallMatmul(R, points_a.reshape({B, 3, H * W})) + t).view({B, 3, H, W});
 }
 
 Projection Project(const torch::Tensor& points, const torch::Tensor& K, double min_depth) {
@@ -162,7 +164,7 @@ Projection Project(const torch::Tensor& points, const torch::Tensor& K, double m
               points.scalar_type());
   TORCH_CHECK(min_depth > 0, "Project: min_depth must be > 0, got ", min_depth);
   const int64_t B = points.size(0), H = points.size(2), W = points.size(3);
-  const torch::Tensor p = torch::matmul(K, points.reshape({B, 3, H * W})).view({B, 3, H, W});
+  const torch::Tensor p = SmallMatmul(K, points.reshape({B, 3, H * W})).view({B, 3, H, W});
   Projection out;
   out.depth = points.narrow(1, 2, 1);
   out.in_front = out.depth > min_depth;
