@@ -1,6 +1,7 @@
 #include "geometry/small_matmul.h"
 
 #include <ATen/Parallel.h>
+#include <ATen/autocast_mode.h>
 #include <immintrin.h>
 #include <torch/torch.h>
 
@@ -152,6 +153,8 @@ torch::Tensor SmallOuterSum(const torch::Tensor& G, const torch::Tensor& X) {
 torch::Tensor SmallMatmul(const torch::Tensor& M, const torch::Tensor& X) {
   CheckOperands(M, X, "SmallMatmul", "M", 2, 1);
   TORCH_CHECK(M.size(2) <= 4, "SmallMatmul: M must have 1 to 4 columns, got ", M.sizes());
+  // Under CPU autocast the product would run (and its gradient arrive) in bfloat16: plain matmul there.
+  if (at::autocast::is_cpu_enabled()) return torch::matmul(M, X);
   return SmallMatmulFunction::apply(M, X);
 }
 

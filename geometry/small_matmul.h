@@ -13,7 +13,7 @@
 namespace rdvo::geometry {
 
 // M [B, r, k] @ X [B, k, N] -> [B, r, N], float32 or float64, r and k in 1..4, same batch B (no
-// broadcasting). Differentiable in both arguments.
+// broadcasting). Differentiable in both arguments. Under CPU autocast (bf16) it is torch::matmul.
 torch::Tensor SmallMatmul(const torch::Tensor& M, const torch::Tensor& X);
 
 // The weight-gradient reduction alone: G [B, r, N], X [B, k, N] -> G X^T [B, r, k] (exposed for tests).

@@ -1,5 +1,6 @@
 #include "geometry/small_matmul.h"
 
+#include <ATen/autocast_mode.h>
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -83,6 +84,21 @@ TEST_F(SmallMatmulTest, OnlyTheRequestedGradients) {
   const auto R = torch::randn({2, 3, 3}).requires_grad_();
   SmallMatmul(R, torch::ones({2, 3, 50})).sum().backward();
   EXPECT_TRUE(torch::allclose(R.grad(), torch::full({2, 3, 3}, 50.0)));
+}
+
+TEST_F(SmallMatmulTest, UnderAutocastIsMatmul) {
+  const auto R = torch::randn({2, 3, 3}).requires_grad_();
+  const auto X = torch::randn({2, 3, 40}).requires_grad_();
+  at::autocast::set_cpu_enabled(true);
+  at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+  const auto y = SmallMatmul(R, X);
+  const auto y_ref = torch::matmul(R, X);
+  at::autocast::set_cpu_enabled(false);
+  at::autocast::clear_cache();
+  EXPECT_EQ(y.scalar_type(), torch::kBFloat16);
+  EXPECT_TRUE(torch::equal(y, y_ref));
+  y.sum().backward();  // a bfloat16 gradient reaches the float32 leaves
+  EXPECT_EQ(R.grad().scalar_type(), torch::kFloat32);
 }
 
 TEST_F(SmallMatmulTest, RejectsBadOperands) {
