@@ -17,13 +17,13 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include "eval/depth_metrics.h"
 #include "model/config.h"
 #include "preprocess/preprocess.h"
 #include "tests/test_util.h"
@@ -108,12 +108,6 @@ void Print(const char* what, uint64_t seed, const HeldOutMetrics& m) {
 
 constexpr uint64_t kSeeds[] = {1, 2, 3};
 
-// The median of the values (an odd count: the middle one).
-double Median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
-
 TEST_F(LearningTest, SupervisedTinyOnHeldOutSequence) {
   rdvo::testing::TempDir dir("rdvo-learn-sup");
   const LearnData data = PrepareLearnData(SmallData(), (dir / "data").string(), 32, 104);
@@ -161,11 +155,11 @@ TEST_F(LearningTest, UnsupervisedTinyOnHeldOutSequence) {
     t_err_gain.push_back(m.t_err / u.t_err);
   }
   std::printf("unsupervised tiny, median over the seeds: AbsRel %.4f (x %.3f untrained)  t_err %.2f %% (x %.3f)\n",
-              Median(abs_rel), Median(abs_rel_gain), Median(t_err), Median(t_err_gain));
-  EXPECT_LE(Median(abs_rel), kUnsupAbsRel);
-  EXPECT_LE(Median(t_err), kUnsupTerr);
-  EXPECT_LE(Median(abs_rel_gain), kUnsupAbsRelGain);
-  EXPECT_LE(Median(t_err_gain), kUnsupTerrGain);
+              eval::NumpyMedian(abs_rel), eval::NumpyMedian(abs_rel_gain), eval::NumpyMedian(t_err), eval::NumpyMedian(t_err_gain));
+  EXPECT_LE(eval::NumpyMedian(abs_rel), kUnsupAbsRel);
+  EXPECT_LE(eval::NumpyMedian(t_err), kUnsupTerr);
+  EXPECT_LE(eval::NumpyMedian(abs_rel_gain), kUnsupAbsRelGain);
+  EXPECT_LE(eval::NumpyMedian(t_err_gain), kUnsupTerrGain);
 }
 
 // Overfitting the 7 real KITTI raw frames of ../shared/data (drive 0023, left camera, PackNet's projected
@@ -207,10 +201,10 @@ TEST_F(LearningTest, OverfittingRealKittiRawLowersPhotometricAndLidarDepthError)
     photometric_gain.push_back(after.at("photometric") / before.at("photometric"));
     depth_gain.push_back(after.at("abs_rel") / before.at("abs_rel"));
   }
-  std::printf("KITTI raw, median over the seeds: photometric x %.3f, LiDAR AbsRel x %.3f\n", Median(photometric_gain),
-              Median(depth_gain));
-  EXPECT_LE(Median(photometric_gain), kKittiPhotometricFactor);
-  EXPECT_LE(Median(depth_gain), kKittiDepthFactor);
+  std::printf("KITTI raw, median over the seeds: photometric x %.3f, LiDAR AbsRel x %.3f\n", eval::NumpyMedian(photometric_gain),
+              eval::NumpyMedian(depth_gain));
+  EXPECT_LE(eval::NumpyMedian(photometric_gain), kKittiPhotometricFactor);
+  EXPECT_LE(eval::NumpyMedian(depth_gain), kKittiDepthFactor);
 }
 
 }  // namespace

@@ -17,15 +17,6 @@ namespace rdvo::eval {
 namespace fs = std::filesystem;
 namespace {
 
-double NumpyMedian(std::vector<double> v) {
-  const size_t n = v.size();
-  std::nth_element(v.begin(), v.begin() + n / 2, v.end());
-  const double hi = v[n / 2];
-  if (n % 2) return hi;
-  const double lo = *std::max_element(v.begin(), v.begin() + n / 2);
-  return 0.5 * (lo + hi);
-}
-
 bool AllFinite(const cv::Mat& m) {  // CV_32FC1
   for (int r = 0; r < m.rows; ++r) {
     const float* p = m.ptr<float>(r);
@@ -88,6 +79,15 @@ std::string Lower(std::string s) {
 }
 
 }  // namespace
+
+double NumpyMedian(std::vector<double> v) {
+  const size_t n = v.size();
+  std::nth_element(v.begin(), v.begin() + n / 2, v.end());
+  const double hi = v[n / 2];
+  if (n % 2) return hi;
+  const double lo = *std::max_element(v.begin(), v.begin() + n / 2);
+  return 0.5 * (lo + hi);
+}
 
 DepthCrop ParseDepthCrop(const std::string& name) {
   if (name == "none") return DepthCrop::kNone;

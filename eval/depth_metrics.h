@@ -21,6 +21,9 @@
 
 namespace rdvo::eval {
 
+// np.median of a non-empty list: the middle value, or the mean of the two middle ones for an even count.
+double NumpyMedian(std::vector<double> v);
+
 enum class DepthCrop { kNone, kGarg, kEigen };
 DepthCrop ParseDepthCrop(const std::string& name);  // "none" | "garg" | "eigen"
 std::string ToString(DepthCrop crop);

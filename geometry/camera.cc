@@ -1,10 +1,10 @@
 #include "geometry/camera.h"
 
-#include "geometry/small_matmul.h"
-
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
+
+#include "geometry/small_matmul.h"
 
 namespace rdvo::geometry {
 namespace {

@@ -151,8 +151,7 @@ torch::Tensor SmallOuterSum(const torch::Tensor& G, const torch::Tensor& X) {
 }
 
 torch::Tensor SmallMatmul(const torch::Tensor& M, const torch::Tensor& X) {
-  CheckOperands(M, X, "SmallMatmul", "M", 2, 1);
-  TORCH_CHECK(M.size(2) <= 4, "SmallMatmul: M must have 1 to 4 columns, got ", M.sizes());
+  CheckOperands(M, X, "SmallMatmul", "M", 2, 1);  // M's columns = X's rows, so 1..4 as well
   // Under CPU autocast the product would run (and its gradient arrive) in bfloat16: plain matmul there.
   if (at::autocast::is_cpu_enabled()) return torch::matmul(M, X);
   return SmallMatmulFunction::apply(M, X);
