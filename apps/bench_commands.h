@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "apps/command.h"
+#include "bench/train_step.h"
 
 namespace rdvo::cli::bench {
 
@@ -25,9 +26,9 @@ int BenchLearn(int argc, char** argv);
 // The per-rank worker `rdvo bench ranks` and `bench scaling` launch (runs the real Trainer).
 int BenchTrainRank(int argc, char** argv);
 
-// Peak resident set size since the last ResetPeakRss() (VmHWM; falls back to ru_maxrss).
-void ResetPeakRss();
-double PeakRssMb();
+// Peak resident set size since the last ResetPeakRss() (bench/train_step.h).
+using rdvo::bench::PeakRssMb;
+using rdvo::bench::ResetPeakRss;
 // The non-empty items of `s` split at `sep` ("tiny,,small" -> {tiny, small}).
 using cli::SplitList;
 // Runs `cmd` through the shell, returns its stdout+stderr; throws with the output on a non-zero exit.

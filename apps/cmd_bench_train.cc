@@ -5,6 +5,8 @@
 //          Adam) on a rendered synthetic window, per frame; with --python the same step in Python
 //          torch eager (bench/train_ref.py) from the SAME weights and input (rdvo's export), whose
 //          first-step loss terms must match rdvo's. --profile K prints the top ops of both sides.
+//          The timed step, its FLOP count and the op profile are bench/train_step.h; this file holds the
+//          flags and the tables.
 // infer:   streaming inference (SequenceRunner, eval mode, c10::InferenceMode, batch 1) frames/s and
 //          peak RSS.
 // gemm:    torch::mm 2048x2048 GFLOP/s (the machine's SGEMM peak at --threads) vs the convolution
@@ -13,8 +15,6 @@
 //          thread (and 1 x 1), throughput and allreduce share. (`bench scaling`, the scaling model, is
 //          bench/scaling.h; it launches train-rank too.)
 #include <gflags/gflags.h>
-#include <sys/resource.h>
-#include <torch/csrc/autograd/profiler_legacy.h>
 #include <torch/torch.h>
 #include <unistd.h>
 
@@ -36,11 +36,9 @@
 #include "apps/bench_commands.h"
 #include "apps/command.h"
 #include "bench/scaling.h"
-#include "geometry/composite.h"
+#include "bench/train_step.h"
 #include "model/config.h"
 #include "model/depth_net.h"
-#include "model/export.h"
-#include "model/layers.h"
 #include "model/pose_net.h"
 #include "model/precision.h"
 #include "model/runtime.h"
@@ -76,18 +74,14 @@ namespace fs = std::filesystem;
 
 using Clock = std::chrono::steady_clock;
 using nlohmann::json;
-
-void ResetPeakRss() { std::ofstream("/proc/self/clear_refs") << "5"; }
-
-double PeakRssMb() {
-  std::ifstream status("/proc/self/status");
-  std::string line;
-  while (std::getline(status, line))
-    if (line.rfind("VmHWM:", 0) == 0) return std::atof(line.c_str() + 6) / 1024.0;
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return u.ru_maxrss / 1024.0;
-}
+using rdvo::bench::BenchTrainOptions;
+using rdvo::bench::ConvForwardMacs;
+using rdvo::bench::ConvMs;
+using rdvo::bench::LossJson;
+using rdvo::bench::PrintOps;
+using rdvo::bench::SceneBatch;
+using rdvo::bench::TimeTrainStep;
+using rdvo::bench::TrainTiming;
 
 std::string RunCapture(const std::string& cmd) {
   FILE* pipe = popen((cmd + " 2>&1").c_str(), "r");
@@ -116,22 +110,11 @@ std::vector<model::Precision> Precisions() {
   return out;
 }
 
-std::string CpuModelName() {
-  std::ifstream in("/proc/cpuinfo");
-  for (std::string line; std::getline(in, line);)
-    if (line.rfind("model name", 0) == 0) {
-      std::string v = line.substr(line.find(':') + 1);
-      v.erase(0, v.find_first_not_of(' '));
-      return v;
-    }
-  return "unknown";
-}
-
 // "CPU <model>; bf16 ISA <amx-bf16|avx512-bf16|avx512-emulated|none>; ATen CPU capability <in use>":
 // every benchmark states the machine it ran on, since the machines differ.
 void PrintMachine(const std::vector<model::Precision>& precisions) {
   const model::Bf16Isa isa = model::DetectBf16Isa();
-  std::printf("machine: CPU %s; bf16 ISA %s; ATen CPU capability %s\n", CpuModelName().c_str(),
+  std::printf("machine: CPU %s; bf16 ISA %s; ATen CPU capability %s\n", rdvo::bench::CpuDescription().at("model").get<std::string>().c_str(),
               model::ToString(isa).c_str(), model::CpuCapabilityReport().c_str());
   for (const auto p : precisions)
     if (const std::string w = model::CheckPrecision(p, isa); !w.empty()) std::printf("%s\n", w.c_str());
@@ -158,244 +141,12 @@ std::string TempPath(const std::string& stem) {
   return (fs::temp_directory_path() / ("rdvo-bench-" + std::to_string(::getpid()) + "-" + stem)).string();
 }
 
-// ------------------------------------------------------------------ FLOP count of the convolutions
-// Forward multiply-adds of every convolution of DepthNet + PoseNet for one frame of batch 1, from the
-// architecture of model/depth_net.h and model/pose_net.h (transposed convs: per input pixel).
-double ConvForwardMacs(const model::ModelConfig& c) {
-  using model::HalfSize;
-  auto conv = [](int64_t cin, int64_t cout, int64_t k, int64_t h, int64_t w) {
-    return static_cast<double>(cin) * cout * k * k * h * w;
-  };
-  double m = 0;
-  // DepthNet encoder.
-  std::vector<int64_t> hs, ws, enc_c;
-  int64_t h = c.height, w = c.width, in = 3;
-  for (int l = 0; l < model::DepthNetImpl::kLevels; ++l) {
-    const int64_t ch = c.Scaled(c.depth_enc_channels[l]);
-    h = HalfSize(h);
-    w = HalfSize(w);
-    m += conv(in, ch, 3, h, w) + conv(2 * ch, 4 * ch, c.lstm_kernel, h, w);
-    hs.push_back(h);
-    ws.push_back(w);
-    enc_c.push_back(ch);
-    in = ch;
-  }
-  // Decoder: deconv at the current size, then a 3x3 conv at the skip's size.
-  for (int j = 0; j < model::DepthNetImpl::kLevels - 1; ++j) {
-    const int64_t ch = c.Scaled(c.depth_dec_channels[j]);
-    const int s = model::DepthNetImpl::kLevels - 2 - j;
-    m += conv(in, ch, 3, h, w);
-    h = hs[s];
-    w = ws[s];
-    m += conv(ch + enc_c[s], ch, 3, h, w);
-    in = ch;
-  }
-  const int64_t out_ch = c.Scaled(c.depth_out_channels);
-  m += conv(in, out_ch, 3, h, w) + conv(out_ch, 1, 3, c.height, c.width);
-  // PoseNet.
-  h = c.height;
-  w = c.width;
-  in = 4;
-  for (int l = 0; l < model::PoseNetImpl::kLevels; ++l) {
-    const int64_t conv_ch = c.Scaled(c.pose_conv_channels[l]), lstm_ch = c.Scaled(c.pose_lstm_channels[l]);
-    h = HalfSize(h);
-    w = HalfSize(w);
-    m += conv(in, conv_ch, c.pose_kernels[l], h, w) + conv(conv_ch + lstm_ch, 4 * lstm_ch, c.lstm_kernel, h, w);
-    in = lstm_ch;
-  }
-  m += conv(in, 6, 1, h, w);
-  return m;
-}
-
-// ------------------------------------------------------------------ profile of one step
-struct OpStat {
-  std::string name;
-  int64_t calls = 0;
-  double self_us = 0, total_us = 0;
-};
-
-// Self and inclusive time per op name from the legacy profiler's chrome trace (nested "X" events per
-// thread; self = duration minus the durations of the direct children).
-std::vector<OpStat> ProfileOps(const std::function<void()>& fn, double* wall_s) {
-  const std::string trace = TempPath("profile.json");
-  const auto t0 = Clock::now();
-  {
-    torch::autograd::profiler::RecordProfile guard(trace);
-    fn();
-  }
-  *wall_s = Seconds(t0);
-  std::ifstream in(trace);
-  json events;
-  try {
-    events = json::parse(in);
-  } catch (const std::exception& e) {
-    throw std::runtime_error("cannot parse the profiler trace " + trace + ": " + e.what());
-  }
-  fs::remove(trace);
-  struct Ev {
-    std::string name;
-    double ts, dur;
-    std::string tid;
-  };
-  std::vector<Ev> evs;
-  for (const auto& e : events) {
-    if (e.value("ph", "") != "X") continue;
-    evs.push_back({e.at("name").get<std::string>(), e.at("ts").get<double>(), e.at("dur").get<double>(),
-                   e.at("tid").dump()});
-  }
-  std::sort(evs.begin(), evs.end(), [](const Ev& a, const Ev& b) {
-    if (a.tid != b.tid) return a.tid < b.tid;
-    if (a.ts != b.ts) return a.ts < b.ts;
-    return a.dur > b.dur;
-  });
-  std::map<std::string, OpStat> stats;
-  std::vector<std::pair<size_t, double>> stack;  // (event index, end)
-  std::vector<double> self(evs.size());
-  std::string tid;
-  for (size_t i = 0; i < evs.size(); ++i) {
-    if (evs[i].tid != tid) {
-      stack.clear();
-      tid = evs[i].tid;
-    }
-    while (!stack.empty() && stack.back().second <= evs[i].ts) stack.pop_back();
-    self[i] = evs[i].dur;
-    if (!stack.empty()) self[stack.back().first] -= evs[i].dur;
-    stack.push_back({i, evs[i].ts + evs[i].dur});
-  }
-  for (size_t i = 0; i < evs.size(); ++i) {
-    OpStat& s = stats[evs[i].name];
-    s.name = evs[i].name;
-    ++s.calls;
-    s.self_us += self[i];
-    s.total_us += evs[i].dur;
-  }
-  std::vector<OpStat> out;
-  for (auto& [k, v] : stats) out.push_back(v);
-  std::sort(out.begin(), out.end(), [](const OpStat& a, const OpStat& b) { return a.self_us > b.self_us; });
-  return out;
-}
-
-void PrintOps(const std::vector<OpStat>& ops, double step_ms, int top) {
-  std::printf("  %-44s %7s %10s %7s %10s\n", "op (self time)", "calls", "self ms", "% step", "total ms");
-  for (int i = 0; i < top && i < static_cast<int>(ops.size()); ++i)
-    std::printf("  %-44s %7lld %10.1f %6.1f%% %10.1f\n", ops[i].name.substr(0, 44).c_str(),
-                static_cast<long long>(ops[i].calls), ops[i].self_us / 1e3, 100.0 * ops[i].self_us / 1e3 / step_ms,
-                ops[i].total_us / 1e3);
-}
-
-// Inclusive time of the top-level convolution ops (forward and backward) in a profile, ms.
-double ConvMs(const std::vector<OpStat>& ops) {
-  double us = 0;
-  for (const auto& o : ops)
-    if (o.name == "aten::convolution" || o.name == "aten::convolution_backward") us += o.total_us;
-  return us / 1e3;
-}
-
-// ------------------------------------------------------------------ the training step
-train::TrainOptions BenchTrainOptions() {
-  train::TrainOptions o = train::TrainOptions::Preset(FLAGS_train_preset);
-  o.mode = train::ParseTrainMode(FLAGS_mode.empty() ? "unsupervised" : FLAGS_mode);
-  o.loss.supervised = o.mode == train::TrainMode::kSupervised;
-  o.loss.reprojection.multi_view = true;  // the full loss (the curriculum's second stage)
-  o.consecutive_epochs = 0;
-  o.batch = 1;
-  // bench/train_ref.py implements rdvo's loss graph with the rdvo reduction (per-window means): the
-  // reduction is a few scalar factors and does not change the step's work, so the timed step uses it
-  // for every preset. It does not implement `official`'s masks and per-image SSIM (their reference is
-  // train/official_loss_ref.py, pinned by train_losses_ref_test): with --train-preset official and
-  // --python the Python side times the rdvo graph and the terms are not compared.
-  o.loss.reduction = train::LossReduction::kRdvo;
-  return o;
-}
-
-json LossJson(const train::TrainOptions& o) {
-  const auto& r = o.loss.reprojection;
-  const auto& w = o.loss.weights;
-  return {{"reprojection",
-           {{"photometric", train::ToString(r.photometric)},
-            {"ssim_alpha", r.ssim_alpha},
-            {"view_weights", r.view_weights == geometry::ViewWeightScheme::kPaper ? "paper" : "official"},
-            {"self_weight", r.self_weight},
-            {"multi_view", r.multi_view},
-            {"min_depth", r.min_depth}}},
-          {"weights",
-           {{"reprojection", w.reprojection},
-            {"mask_reg", w.mask_reg},
-            {"fb_consistency", w.fb_consistency},
-            {"smoothness", w.smoothness},
-            {"depth_l1", w.depth_l1},
-            {"grad_similarity", w.grad_similarity}}},
-          {"supervised", o.loss.supervised},
-          {"grad_similarity_spacings", o.loss.grad_similarity_spacings},
-          {"lr", o.lr},
-          {"beta1", o.beta1},
-          {"beta2", o.beta2},
-          {"adam_eps", o.adam_eps}};
-}
-
-train::TrainBatch SceneBatch(const model::ModelConfig& c, int frames, uint64_t seed) {
-  train::testing::SceneOptions so;
-  so.height = c.height;
-  so.width = c.width;
-  so.frames = frames;
-  return train::MakeBatch(train::testing::SceneWindows(so, 1, seed));
-}
-
-struct TrainTiming {
-  double step_ms = 0, median_ms = 0, peak_rss_mb = 0;  // fastest and median of the timed steps
-  std::map<std::string, double> first_terms;
-  std::vector<OpStat> ops;
-  double profiled_ms = 0;
-};
-
-TrainTiming TimeTrainStep(const model::ModelConfig& c, const train::TrainOptions& o, const train::TrainBatch& batch,
-                          int iters, int warmup, int profile, const std::string& export_path,
-                          model::Precision precision = model::Precision::kFp32) {
-  ResetPeakRss();
-  torch::manual_seed(0);
-  model::DepthNet depth(c);
-  model::PoseNet pose(c);
-  depth->train();
-  pose->train();
-  model::SetPrecision(depth, pose, precision);
-  if (!export_path.empty()) model::ExportForPython(export_path, depth, pose);
-  std::vector<torch::Tensor> params = depth->parameters();
-  for (const auto& p : pose->parameters()) params.push_back(p);
-  torch::optim::Adam adam(params, torch::optim::AdamOptions(o.lr).betas({o.beta1, o.beta2}).eps(o.adam_eps));
-  auto step = [&] {
-    adam.zero_grad();
-    const train::LossTerms terms = train::TrainingLoss(depth, pose, batch, o.loss, c.rotation);
-    terms.total.backward();
-    adam.step();
-    return terms;
-  };
-  TrainTiming r;
-  for (const auto& [k, v] : step().terms) r.first_terms[k] = v.item<double>();
-  for (int i = 1; i < warmup; ++i) step();
-  std::vector<double> ms;
-  for (int i = 0; i < iters; ++i) {
-    const auto t0 = Clock::now();
-    step();
-    ms.push_back(Seconds(t0) * 1e3);
-  }
-  std::sort(ms.begin(), ms.end());
-  r.step_ms = ms.front();
-  r.median_ms = ms[ms.size() / 2];
-  r.peak_rss_mb = PeakRssMb();
-  if (profile > 0) {
-    double wall = 0;
-    r.ops = ProfileOps([&] { step(); }, &wall);
-    r.profiled_ms = wall * 1e3;
-  }
-  return r;
-}
-
 // The configs (--config, default small,paper) and the training options of the train-step benchmarks;
 // prints the error and returns false on a bad flag.
 bool LoadBenchSetup(const char* what, std::vector<model::ModelConfig>* configs, train::TrainOptions* o) {
   try {
     *configs = Configs("small,paper");
-    *o = BenchTrainOptions();
+    *o = BenchTrainOptions(FLAGS_train_preset, FLAGS_mode);
     return true;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "%s: %s\n", what, e.what());
@@ -455,7 +206,14 @@ int BenchTrain(int argc, char** argv) {
       json py, py_tuned;
       std::string py_profile;
       try {
-        t = TimeTrainStep(c, o, batch, FLAGS_iters, FLAGS_warmup, FLAGS_profile, FLAGS_python ? weights : "", precision);
+        rdvo::bench::TimeTrainStepOptions to;
+        to.iters = FLAGS_iters;
+        to.warmup = FLAGS_warmup;
+        to.profile = FLAGS_profile > 0;
+        to.trace_path = TempPath("profile.json");
+        to.export_path = FLAGS_python ? weights : "";
+        to.precision = precision;
+        t = TimeTrainStep(c, o, batch, to);
         if (FLAGS_python) {
           c10::Dict<std::string, torch::Tensor> in;
           in.insert("images", batch.images.contiguous());
@@ -635,7 +393,12 @@ int BenchGemm(int argc, char** argv) {
               "% peak", "conv ms", "GF/s conv", "% peak");
   for (const auto& c : configs) {
     const train::TrainBatch batch = SceneBatch(c, frames, 7);
-    const TrainTiming t = TimeTrainStep(c, o, batch, std::max(1, FLAGS_iters), std::max(1, FLAGS_warmup), 1, "");
+    rdvo::bench::TimeTrainStepOptions to;
+    to.iters = std::max(1, FLAGS_iters);
+    to.warmup = std::max(1, FLAGS_warmup);
+    to.profile = true;
+    to.trace_path = TempPath("profile.json");
+    const TrainTiming t = TimeTrainStep(c, o, batch, to);
     const double flops = 3.0 * 2.0 * ConvForwardMacs(c) * 2 * frames;
     const double conv_ms = ConvMs(t.ops);
     const std::string size = std::to_string(c.height) + "x" + std::to_string(c.width);
@@ -660,7 +423,7 @@ int BenchTrainRank(int argc, char** argv) {
     const int threads = ApplyThreads();
     (void)threads;
     const int frames = FLAGS_frames == 0 ? 3 : FLAGS_frames;
-    train::TrainOptions o = BenchTrainOptions();
+    train::TrainOptions o = BenchTrainOptions(FLAGS_train_preset, FLAGS_mode);
     o.quiet = true;
     o.epochs = 1000;
     o.max_steps = FLAGS_warmup + FLAGS_iters;

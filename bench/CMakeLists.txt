@@ -23,6 +23,15 @@ if(TARGET rdvo_train AND TARGET rdvo_preprocess AND TARGET rdvo_model)
   target_link_libraries(rdvo PRIVATE rdvo_bench_scaling)
   rdvo_add_test(bench_scaling_test SOURCES scaling_test.cc TORCH LIBS rdvo_bench_scaling LABELS bench TIMEOUT 60)
 endif()
+# rdvo_bench_train: the timed training step, FLOP count and op profile behind `rdvo bench train | gemm |
+# ranks` (train_step.h; the flags and tables live in apps/cmd_bench_train.cc).
+if(TARGET rdvo_train_testing AND TARGET rdvo_model)
+  add_library(rdvo_bench_train STATIC train_step.cc)
+  rdvo_torch_target(rdvo_bench_train)
+  target_link_libraries(rdvo_bench_train PUBLIC rdvo_train rdvo_train_testing rdvo_model)
+  target_link_libraries(rdvo PRIVATE rdvo_bench_train)
+  rdvo_add_test(bench_train_step_test SOURCES train_step_test.cc TORCH LIBS rdvo_bench_train LABELS bench TIMEOUT 120)
+endif()
 if(TARGET rdvo_bench AND TARGET rdvo_train)
   # Learning against ground truth (issue 13): minutes of training, so label slow. One ctest entry per
   # case, each with the whole timeout, and OMP_WAIT_POLICY=PASSIVE: on a fully loaded machine (two suites
