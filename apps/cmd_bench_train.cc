@@ -254,8 +254,10 @@ int BenchTrain(int argc, char** argv) {
         double max_rel = 0;
         const bool comparable = FLAGS_train_preset != "official";
         // bf16 rounds the convolutions' inputs differently on the two sides (the same kernels, but rdvo's
-        // zero-state ConvLSTM skips the h half): the first-step terms agree to bf16's precision only.
-        const double tolerance = precision == model::Precision::kBf16 ? 2e-2 : 1e-3;
+        // zero-state ConvLSTM skips the h half, and its fused BatchNorm rounds in another order): the first-step
+        // terms agree to bf16's precision only. fb_consistency, a difference of the fw and bw predictions,
+        // moves by up to ~2 % under float-rounding-level changes in bf16 (BENCHMARKS.md, issue 16, notebook 16).
+        const double tolerance = precision == model::Precision::kBf16 ? 5e-2 : 1e-3;
         for (const auto& [k, v] : t.first_terms) {
           if (!comparable) break;
           if (!py.at("terms").contains(k)) {

@@ -1,9 +1,11 @@
 #include "model/layers.h"
 
+#include "model/batch_norm_act.h"
 #include "model/deconv.h"
 #include "model/precision.h"
 #include "model/shared_weight_conv.h"
 
+#include <torch/csrc/jit/frontend/tracer.h>
 #include <torch/nn/init.h>
 
 #include <algorithm>
@@ -171,6 +173,24 @@ torch::Tensor ConvNormActImpl::forward(const torch::Tensor& x) {
     y = SharedWeightConv2d(x, conv_->weight, conv_->bias, options_.stride(), options_.kernel() / 2);
   } else {
     y = DeconvForward(x);
+  }
+  // Training: BatchNorm + activation as one kernel (model/batch_norm_act.h), which reads a bfloat16
+  // convolution output itself and computes in float32, as the composition below does. Eval (inference and
+  // the exports) keeps the composition, which the TorchScript export traces op for op and reproduces bit
+  // for bit (the tracer cannot see inside the kernel).
+  const bool fused = UseFusedBatchNormAct() && !torch::jit::tracer::isTracing();
+  const double slope = options_.activation() == Activation::kLeakyRelu ? options_.leaky_slope() : 0.0;
+  if (fused && bn_ && bn_->is_training() && bn_->options.momentum().has_value() && bn_->options.track_running_stats()) {
+    bn_->num_batches_tracked.add_(1);  // as BatchNorm2d's forward in training
+    return BatchNormAct(y, bn_->options.affine() ? bn_->weight : torch::Tensor(), bn_->bias, bn_->running_mean,
+                        bn_->running_var, /*training=*/true, *bn_->options.momentum(), bn_->options.eps(),
+                        options_.activation(), slope);
+  }
+  if (fused && bn_no_scale_ && bn_no_scale_->is_training()) {
+    bn_no_scale_->num_batches_tracked.add_(1);
+    return BatchNormAct(y, torch::Tensor(), bn_no_scale_->bias, bn_no_scale_->running_mean,
+                        bn_no_scale_->running_var, /*training=*/true, bn_no_scale_->momentum(),
+                        bn_no_scale_->eps(), options_.activation(), slope);
   }
   // Norms in float32: under bf16 autocast the convolution's output is bfloat16 (model/precision.h).
   if (bn_ || bn_no_scale_ || gn_) y = ToFloat32(y);

@@ -48,6 +48,8 @@ class BatchNormNoScaleImpl : public torch::nn::Module {
  public:
   BatchNormNoScaleImpl(int64_t channels, double momentum, double eps);
   torch::Tensor forward(const torch::Tensor& x);
+  double momentum() const { return momentum_; }
+  double eps() const { return eps_; }
   torch::Tensor bias, running_mean, running_var, num_batches_tracked;
 
  private:
