@@ -114,8 +114,9 @@ std::vector<model::Precision> Precisions() {
 // every benchmark states the machine it ran on, since the machines differ.
 void PrintMachine(const std::vector<model::Precision>& precisions) {
   const model::Bf16Isa isa = model::DetectBf16Isa();
-  std::printf("machine: CPU %s; bf16 ISA %s; ATen CPU capability %s\n", rdvo::bench::CpuDescription().at("model").get<std::string>().c_str(),
-              model::ToString(isa).c_str(), model::CpuCapabilityReport().c_str());
+  const std::string cpu = rdvo::bench::CpuDescription().at("model").get<std::string>();
+  std::printf("machine: CPU %s; bf16 ISA %s; ATen CPU capability %s\n", cpu.c_str(), model::ToString(isa).c_str(),
+              model::CpuCapabilityReport().c_str());
   for (const auto p : precisions)
     if (const std::string w = model::CheckPrecision(p, isa); !w.empty()) std::printf("%s\n", w.c_str());
 }

@@ -154,12 +154,14 @@ TEST_F(LearningTest, UnsupervisedTinyOnHeldOutSequence) {
     abs_rel_gain.push_back(m.abs_rel / u.abs_rel);
     t_err_gain.push_back(m.t_err / u.t_err);
   }
+  const double med_abs_rel = eval::NumpyMedian(abs_rel), med_abs_rel_gain = eval::NumpyMedian(abs_rel_gain);
+  const double med_t_err = eval::NumpyMedian(t_err), med_t_err_gain = eval::NumpyMedian(t_err_gain);
   std::printf("unsupervised tiny, median over the seeds: AbsRel %.4f (x %.3f untrained)  t_err %.2f %% (x %.3f)\n",
-              eval::NumpyMedian(abs_rel), eval::NumpyMedian(abs_rel_gain), eval::NumpyMedian(t_err), eval::NumpyMedian(t_err_gain));
-  EXPECT_LE(eval::NumpyMedian(abs_rel), kUnsupAbsRel);
-  EXPECT_LE(eval::NumpyMedian(t_err), kUnsupTerr);
-  EXPECT_LE(eval::NumpyMedian(abs_rel_gain), kUnsupAbsRelGain);
-  EXPECT_LE(eval::NumpyMedian(t_err_gain), kUnsupTerrGain);
+              med_abs_rel, med_abs_rel_gain, med_t_err, med_t_err_gain);
+  EXPECT_LE(med_abs_rel, kUnsupAbsRel);
+  EXPECT_LE(med_t_err, kUnsupTerr);
+  EXPECT_LE(med_abs_rel_gain, kUnsupAbsRelGain);
+  EXPECT_LE(med_t_err_gain, kUnsupTerrGain);
 }
 
 // Overfitting the 7 real KITTI raw frames of ../shared/data (drive 0023, left camera, PackNet's projected
@@ -201,10 +203,10 @@ TEST_F(LearningTest, OverfittingRealKittiRawLowersPhotometricAndLidarDepthError)
     photometric_gain.push_back(after.at("photometric") / before.at("photometric"));
     depth_gain.push_back(after.at("abs_rel") / before.at("abs_rel"));
   }
-  std::printf("KITTI raw, median over the seeds: photometric x %.3f, LiDAR AbsRel x %.3f\n", eval::NumpyMedian(photometric_gain),
-              eval::NumpyMedian(depth_gain));
-  EXPECT_LE(eval::NumpyMedian(photometric_gain), kKittiPhotometricFactor);
-  EXPECT_LE(eval::NumpyMedian(depth_gain), kKittiDepthFactor);
+  const double med_photometric = eval::NumpyMedian(photometric_gain), med_depth = eval::NumpyMedian(depth_gain);
+  std::printf("KITTI raw, median over the seeds: photometric x %.3f, LiDAR AbsRel x %.3f\n", med_photometric, med_depth);
+  EXPECT_LE(med_photometric, kKittiPhotometricFactor);
+  EXPECT_LE(med_depth, kKittiDepthFactor);
 }
 
 }  // namespace

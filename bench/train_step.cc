@@ -112,28 +112,20 @@ train::TrainOptions BenchTrainOptions(const std::string& preset, const std::stri
 }
 
 json LossJson(const train::TrainOptions& o) {
-  const auto& r = o.loss.reprojection;
-  const auto& w = o.loss.weights;
-  return {{"reprojection",
-           {{"photometric", train::ToString(r.photometric)},
-            {"ssim_alpha", r.ssim_alpha},
-            {"view_weights", r.view_weights == geometry::ViewWeightScheme::kPaper ? "paper" : "official"},
-            {"self_weight", r.self_weight},
-            {"multi_view", r.multi_view},
-            {"min_depth", r.min_depth}}},
-          {"weights",
-           {{"reprojection", w.reprojection},
-            {"mask_reg", w.mask_reg},
-            {"fb_consistency", w.fb_consistency},
-            {"smoothness", w.smoothness},
-            {"depth_l1", w.depth_l1},
-            {"grad_similarity", w.grad_similarity}}},
+  // The keys bench/train_ref.py reads, taken from the training options' own JSON (train/train_options.h).
+  const json t = o.ToJson();
+  const json& loss = t.at("loss");
+  json reprojection = {{"multi_view", o.loss.reprojection.multi_view}};
+  for (const char* k : {"photometric", "ssim_alpha", "view_weights", "self_weight", "min_depth"})
+    reprojection[k] = loss.at(k);
+  return {{"reprojection", reprojection},
+          {"weights", loss.at("weights")},
           {"supervised", o.loss.supervised},
-          {"grad_similarity_spacings", o.loss.grad_similarity_spacings},
-          {"lr", o.lr},
-          {"beta1", o.beta1},
-          {"beta2", o.beta2},
-          {"adam_eps", o.adam_eps}};
+          {"grad_similarity_spacings", loss.at("grad_similarity_spacings")},
+          {"lr", t.at("lr")},
+          {"beta1", t.at("beta1")},
+          {"beta2", t.at("beta2")},
+          {"adam_eps", t.at("adam_eps")}};
 }
 
 train::TrainBatch SceneBatch(const model::ModelConfig& c, int frames, uint64_t seed) {

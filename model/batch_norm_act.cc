@@ -38,6 +38,8 @@ struct Channel {
 };
 
 inline float Act(float z, float slope) { return std::max(z, 0.f) + slope * std::min(z, 0.f); }
+// gy * act'(z), z = v * scale + beta
+inline float ActGrad(float gy, float v, const Channel& ch) { return v * ch.scale + ch.beta > 0.f ? gy : gy * ch.slope; }
 
 inline float Load(const float* p) { return *p; }
 inline float Load(const c10::BFloat16* p) { return static_cast<float>(*p); }
@@ -131,7 +133,7 @@ void GradSums(const T* x, const float* gy, int64_t n, const Channel& ch, double*
     float a = 0, b = 0;
     for (int64_t i = i0, e = std::min(n, i0 + kBlock); i < e; ++i) {
       const float v = Load(x + i) - ch.mean;
-      const float g = (v * ch.scale + ch.beta > 0.f) ? gy[i] : gy[i] * ch.slope;
+      const float g = ActGrad(gy[i], v, ch);
       a += g;
       b += g * v;
     }
@@ -164,8 +166,7 @@ template <typename T>
 void InputGrad(const T* x, const float* gy, int64_t n, const Channel& ch, float a, float b, float c, T* dx) {
   for (int64_t i = 0; i < n; ++i) {
     const float v = Load(x + i) - ch.mean;
-    const float g = (v * ch.scale + ch.beta > 0.f) ? gy[i] : gy[i] * ch.slope;
-    Store(dx + i, a * g + (b * v + c));
+    Store(dx + i, a * ActGrad(gy[i], v, ch) + (b * v + c));
   }
 }
 template <typename T>
